@@ -1,0 +1,169 @@
+"""Typed YAML loading with errors that name the file, the key and the expected form.
+
+Configs are plain dataclasses loaded with ``pydrake.common.yaml.yaml_load_typed`` (unknown keys
+rejected). Before Drake builds the dataclass, the raw YAML is checked against the schema here so
+that a mistake is reported as ``<file>: <key.path>: expected <form>, got <value>`` rather than as
+a bare conversion error. After loading, every dataclass that defines ``validate()`` is asked to
+check its semantics (limits ordered, sizes right); it raises ``ValueError`` naming the key
+relative to itself and this module prefixes the file and the path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from pathlib import Path
+
+import yaml
+from pydrake.common.yaml import yaml_load_typed
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+CONFIGS_DIR = REPO_ROOT / "configs"
+
+
+class ConfigError(ValueError):
+    """A config file or override is missing, malformed or inconsistent."""
+
+
+def _describe(tp) -> str:
+    origin = typing.get_origin(tp)
+    if origin in (list, tuple):
+        (inner, *_) = typing.get_args(tp) or (typing.Any,)
+        return f"a list of {_describe(inner)}"
+    if origin is dict:
+        _, value = typing.get_args(tp)
+        return f"a mapping of names to {_describe(value)}"
+    if dataclasses.is_dataclass(tp):
+        keys = ", ".join(f.name for f in dataclasses.fields(tp))
+        return f"a mapping with keys {{{keys}}}"
+    return {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(
+        tp, str(tp)
+    )
+
+
+def _check(tp, value, path: str) -> None:
+    """Raises ConfigError if raw YAML ``value`` cannot be read as type ``tp``."""
+    where = path or "(top level)"
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is None:
+            return
+        tp, origin = args[0], typing.get_origin(args[0])
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected {_describe(tp)}, got {value!r}")
+        hints = typing.get_type_hints(tp)
+        for key, item in value.items():
+            if key not in hints:
+                known = ", ".join(hints)
+                raise ConfigError(f"{_join(path, key)}: unknown key (known keys: {known})")
+            _check(hints[key], item, _join(path, key))
+        return
+    if origin in (list, tuple):
+        if not isinstance(value, list):
+            raise ConfigError(f"{where}: expected {_describe(tp)}, got {value!r}")
+        (inner, *_) = typing.get_args(tp)
+        for i, item in enumerate(value):
+            _check(inner, item, f"{where}[{i}]")
+        return
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected {_describe(tp)}, got {value!r}")
+        _, inner = typing.get_args(tp)
+        for key, item in value.items():
+            _check(inner, item, _join(path, str(key)))
+        return
+    ok = {
+        float: isinstance(value, (int, float)) and not isinstance(value, bool),
+        int: isinstance(value, int) and not isinstance(value, bool),
+        bool: isinstance(value, bool),
+        str: isinstance(value, str),
+    }.get(tp, True)
+    if not ok:
+        raise ConfigError(f"{where}: expected {_describe(tp)}, got {value!r}")
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
+
+
+def _validate(obj, path: str) -> None:
+    if not dataclasses.is_dataclass(obj):
+        return
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        items = enumerate(value) if isinstance(value, list) else [(None, value)]
+        for i, item in items:
+            _validate(item, _join(path, f.name) + ("" if i is None else f"[{i}]"))
+    if hasattr(obj, "validate"):
+        try:
+            obj.validate()
+        except ValueError as e:
+            raise ConfigError(f"{_join(path, str(e)) if path else e}") from None
+
+
+def load_typed(schema, filename: str | Path, *, defaults=None, overrides: list[str] = ()):
+    """Loads ``filename`` (then each ``key.path=value`` override) into dataclass ``schema``.
+
+    Returns the validated dataclass. Raises ConfigError naming the file and the key on a missing
+    file, invalid YAML, an unknown key, a wrong type, or a failed ``validate()``.
+    """
+    filename = Path(filename)
+    if not filename.is_file():
+        raise ConfigError(f"{filename}: no such config file")
+    try:
+        raw = yaml.safe_load(filename.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{filename}: not valid YAML: {e}") from None
+    try:
+        _check(schema, raw, "")
+        result = yaml_load_typed(
+            schema=schema, filename=str(filename), defaults=defaults or schema()
+        )
+    except (ConfigError, RuntimeError, TypeError, ValueError, AssertionError) as e:
+        raise ConfigError(f"{filename}: {e}") from None
+    for override in overrides:
+        result = apply_override(schema, result, override, source=str(filename))
+    try:
+        _validate(result, "")
+    except ConfigError as e:
+        raise ConfigError(f"{filename}: {e}") from None
+    return result
+
+
+def apply_override(schema, base, override: str, source: str = "--set"):
+    """Applies one ``dotted.key=value`` override (value in YAML syntax) to ``base``."""
+    key, sep, text = override.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"--set {override!r}: expected key.path=value")
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ConfigError(f"--set {key}: value is not valid YAML: {e}") from None
+    data: dict = {}
+    node = data
+    parts = key.strip().split(".")
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+    node[parts[-1]] = value
+    try:
+        _check(schema, data, "")
+        return yaml_load_typed(schema=schema, data=yaml.safe_dump(data), defaults=base)
+    except (ConfigError, RuntimeError, TypeError, ValueError, AssertionError) as e:
+        raise ConfigError(f"--set {key} (over {source}): {e}") from None
+
+
+def check_interval(name: str, interval: list[float]) -> None:
+    """Raises ValueError unless ``interval`` is ``[lower, upper]`` with lower <= upper."""
+    if len(interval) != 2 or any(math.isnan(v) for v in interval):
+        raise ValueError(f"{name}: expected [lower, upper], got {interval}")
+    if interval[0] > interval[1]:
+        raise ValueError(f"{name}: lower {interval[0]} > upper {interval[1]}")
+
+
+def to_yaml(obj) -> str:
+    """Serialises a config dataclass to YAML that ``load_typed`` reads back."""
+    return yaml.safe_dump(dataclasses.asdict(obj), sort_keys=False)

@@ -1,0 +1,298 @@
+"""Typed configuration: the robot (Table 1), the controller (Table 2) and scenarios.
+
+Every YAML file under ``configs/`` maps onto one of these dataclasses and is loaded with
+:func:`canopies_drake.config.load_typed` (unknown keys rejected, errors name file and key).
+A scenario names its robot and controller files relative to ``configs/``; ``--set`` overrides
+(``station.time_step=0.001``) apply on top, as in Drake's hardware_sim.
+"""
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from canopies_drake.config import CONFIGS_DIR, ConfigError, check_interval, load_typed
+from canopies_drake.joint_order import ARM_JOINTS, MEASURED_JOINTS, TORSO_JOINTS
+
+INF = math.inf
+
+
+@dataclass
+class JointLimit:
+    """Limits of one velocity-commanded joint: positions [rad or m], velocities [per s]."""
+
+    name: str = ""
+    position: list[float] = field(default_factory=lambda: [-INF, INF])
+    velocity: list[float] = field(default_factory=lambda: [-INF, INF])
+
+    def validate(self) -> None:
+        check_interval(f"{self.name}.position", self.position)
+        check_interval(f"{self.name}.velocity", self.velocity)
+        if self.velocity[0] > 0 or self.velocity[1] < 0:
+            raise ValueError(f"{self.name}.velocity: the interval must contain 0")
+
+
+@dataclass
+class BaseLimits:
+    """Unicycle base limits: yaw [rad] (Table 1), forward speed v [m/s], turn rate ω [rad/s]."""
+
+    yaw: list[float] = field(default_factory=lambda: [-3.14, 3.14])
+    linear_velocity: list[float] = field(default_factory=lambda: [-0.5, 0.5])
+    angular_velocity: list[float] = field(default_factory=lambda: [-0.5, 0.5])
+
+    def validate(self) -> None:
+        check_interval("yaw", self.yaw)
+        check_interval("linear_velocity", self.linear_velocity)
+        check_interval("angular_velocity", self.angular_velocity)
+
+
+@dataclass
+class RobotConfig:
+    """The robot's model and the limits the controller enforces (``configs/robot.yaml``).
+
+    ``joints`` lists the torso and arm joints in the order of
+    :data:`canopies_drake.joint_order.COMMANDED_VELOCITIES` (after base v, ω). ``home`` gives
+    positions by joint name; joints it omits start at zero.
+    """
+
+    model_url: str = "package://canopies_drake/canopies_robot/canopies_robot.sdf"
+    base: BaseLimits = field(default_factory=BaseLimits)
+    joints: list[JointLimit] = field(default_factory=list)
+    home: dict[str, float] = field(default_factory=dict)
+
+    def validate(self) -> None:
+        expected = list(TORSO_JOINTS + ARM_JOINTS["left"] + ARM_JOINTS["right"])
+        names = [j.name for j in self.joints]
+        if names != expected:
+            raise ValueError(f"joints: expected the joints {expected} in this order, got {names}")
+        for name in self.home:
+            if name not in MEASURED_JOINTS:
+                raise ValueError(f"home.{name}: unknown joint (known: {list(MEASURED_JOINTS)})")
+        for joint in self.joints:
+            q = self.home.get(joint.name, 0.0)
+            lo, hi = joint.position
+            if not lo <= q <= hi:
+                raise ValueError(f"home.{joint.name}: {q} outside the limits [{lo}, {hi}]")
+
+    def limit(self, name: str) -> JointLimit:
+        return next(j for j in self.joints if j.name == name)
+
+
+@dataclass
+class AdmittanceGains:
+    """Virtual mass, damping and stiffness per end effector (Section 5.2), each given as
+    [translational, rotational] in (kg, N·s/m, N/m) and (kg·m², N·m·s/rad, N·m/rad)."""
+
+    mass: list[float] = field(default_factory=lambda: [20.0, 3.0])
+    damping: list[float] = field(default_factory=lambda: [253.0, 27.0])
+    stiffness: list[float] = field(default_factory=lambda: [800.0, 60.0])
+
+    def validate(self) -> None:
+        for key in ("mass", "damping", "stiffness"):
+            value = getattr(self, key)
+            if len(value) != 2 or min(value) < 0:
+                raise ValueError(f"{key}: expected [translational, rotational] >= 0, got {value}")
+        if min(self.mass) <= 0 and min(self.damping) <= 0:
+            raise ValueError("mass/damping: the admittance needs positive mass or damping")
+
+
+@dataclass
+class SelfCollisionThresholds:
+    """Minimum distances [m] from an arm point to the other arm, the torso and the head."""
+
+    arm: float = 0.2
+    torso: float = 0.35
+    head: float = 0.5
+
+
+@dataclass
+class ControllerConfig:
+    """HQP controller parameters (``configs/controller.yaml``, Table 2 of the paper).
+
+    Gains φ are in 1/s: a CBF row reads ``dh/dt >= -φ h``. ``posture_gain`` is K_jc for the
+    torso and arm joints (16 entries, in command order after the base).
+    """
+
+    period: float = 0.01
+    joint_limit_gain: float = 10.0
+    virtual_wall_gain: float = 5.0
+    virtual_wall_min_distance: float = 0.3
+    self_collision_gain: float = 10.0
+    self_collision_min_distance: SelfCollisionThresholds = field(
+        default_factory=SelfCollisionThresholds
+    )
+    autonomous: AdmittanceGains = field(default_factory=AdmittanceGains)
+    guided: AdmittanceGains = field(default_factory=lambda: AdmittanceGains(stiffness=[0.0, 0.0]))
+    posture_gain: list[float] = field(default_factory=lambda: [2.0, 0.5] + [10.0] * 14)
+
+    def validate(self) -> None:
+        if not self.period > 0:
+            raise ValueError(f"period: expected a positive time in seconds, got {self.period}")
+        for key in ("joint_limit_gain", "virtual_wall_gain", "self_collision_gain"):
+            if not getattr(self, key) > 0:
+                raise ValueError(f"{key}: expected a positive gain [1/s], got {getattr(self, key)}")
+        if len(self.posture_gain) != 16:
+            raise ValueError(f"posture_gain: expected 16 gains, got {len(self.posture_gain)}")
+        if self.guided.stiffness != [0.0, 0.0]:
+            raise ValueError("guided.stiffness: hand-guiding needs zero stiffness [0, 0]")
+
+
+@dataclass
+class ServoGains:
+    """The robot's internal joint servos, [kp, kd] per joint group (N·m/rad, N·m·s/rad or
+    N/m, N·s/m). Velocity-commanded joints track torque = kp (q_ref − q) + kd (v_cmd − v), with
+    q_ref the integral of the command held within ``max_tracking_error`` (rad or m) of q, as a
+    velocity-controlled robot's drives do; head and tool joints track position commands."""
+
+    base: list[float] = field(default_factory=lambda: [1.0e5, 2.0e4])
+    base_yaw: list[float] = field(default_factory=lambda: [4.0e4, 8.0e3])
+    torso: list[float] = field(default_factory=lambda: [1.0e5, 4.0e3])
+    arm: list[float] = field(default_factory=lambda: [4.0e3, 150.0])
+    head: list[float] = field(default_factory=lambda: [50.0, 2.0])
+    tool: list[float] = field(default_factory=lambda: [200.0, 5.0])
+    max_tracking_error: float = 0.05
+
+    def validate(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            values = value if isinstance(value, list) else [value]
+            if (isinstance(value, list) and len(value) != 2) or min(values) <= 0:
+                raise ValueError(f"{f.name}: expected positive [kp, kd], got {value}")
+
+
+@dataclass
+class WristFTConfig:
+    """Simulated wrist F/T sensors: constant bias [N, N·m] (order f, τ) and white noise."""
+
+    bias: list[float] = field(default_factory=lambda: [0.0] * 6)
+    force_noise_std: float = 0.0
+    torque_noise_std: float = 0.0
+    sample_period: float = 0.001
+    seed: int = 0
+
+    def validate(self) -> None:
+        if len(self.bias) != 6:
+            raise ValueError(f"bias: expected 6 numbers [fx fy fz tx ty tz], got {self.bias}")
+        if self.force_noise_std < 0 or self.torque_noise_std < 0:
+            raise ValueError("force_noise_std/torque_noise_std: expected >= 0")
+        if not self.sample_period > 0:
+            raise ValueError(f"sample_period: expected > 0 s, got {self.sample_period}")
+
+
+@dataclass
+class StationConfig:
+    """The simulated station: plant time step [s], contact approximation (SAP family), servos,
+    F/T sensors, and the stiffness of the vine and gripper attachments of bunches."""
+
+    time_step: float = 0.002
+    contact_approximation: str = "lagged"
+    servo: ServoGains = field(default_factory=ServoGains)
+    wrist_ft: WristFTConfig = field(default_factory=WristFTConfig)
+    attachment_stiffness: float = 2000.0
+    attachment_damping: float = 40.0
+    grasp_capture_radius: float = 0.04
+
+    def validate(self) -> None:
+        if not 0 < self.time_step <= 0.01:
+            raise ValueError(f"time_step: expected 0 < time_step <= 0.01 s, got {self.time_step}")
+        allowed = ("sap", "similar", "lagged")
+        if self.contact_approximation not in allowed:
+            raise ValueError(
+                f"contact_approximation: expected one of {allowed} (SAP family), "
+                f"got {self.contact_approximation!r}"
+            )
+        if not (self.attachment_stiffness > 0 and self.attachment_damping >= 0):
+            raise ValueError("attachment_stiffness/damping: expected stiffness > 0, damping >= 0")
+
+
+@dataclass
+class BunchConfig:
+    """One grape bunch: where its peduncle meets the cane (W, m), its mass [kg], and whether a
+    leaf hides the peduncle from the robot's side."""
+
+    name: str = "bunch"
+    peduncle_top: list[float] = field(default_factory=lambda: [0.0, 0.8, 1.65])
+    mass: float = 0.3
+    occluded: bool = False
+
+    def validate(self) -> None:
+        if len(self.peduncle_top) != 3:
+            raise ValueError(f"{self.name}.peduncle_top: expected [x, y, z] in m")
+        if not 0.05 <= self.mass <= 2.0:
+            raise ValueError(f"{self.name}.mass: expected 0.05..2 kg, got {self.mass}")
+
+
+@dataclass
+class VineyardConfig:
+    """A pergola row along W's x axis: posts at ``post_y``, the fruiting cane at
+    (``cane_y``, ``cane_height``), a leaf canopy above it, and the bunches."""
+
+    post_xs: list[float] = field(default_factory=lambda: [-1.5, 1.5])
+    post_y: float = 1.1
+    post_height: float = 2.1
+    cane_y: float = 0.8
+    cane_height: float = 1.8
+    bunches: list[BunchConfig] = field(default_factory=list)
+
+    def validate(self) -> None:
+        names = [b.name for b in self.bunches]
+        if len(set(names)) != len(names):
+            raise ValueError(f"bunches: names must be unique, got {names}")
+        for b in self.bunches:
+            if b.peduncle_top[2] > self.cane_height:
+                raise ValueError(f"bunches.{b.name}.peduncle_top: above the cane")
+
+
+@dataclass
+class Scenario:
+    """One runnable experiment (``configs/scenarios/NAME.yaml``)."""
+
+    robot_config: str = "robot.yaml"
+    controller_config: str = "controller.yaml"
+    duration: float = 2.0
+    initial_base_pose: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    station: StationConfig = field(default_factory=StationConfig)
+    vineyard: VineyardConfig = field(default_factory=VineyardConfig)
+    recording_fps: float = 32.0
+
+    def validate(self) -> None:
+        if not self.duration > 0:
+            raise ValueError(f"duration: expected a positive time in s, got {self.duration}")
+        if len(self.initial_base_pose) != 3:
+            raise ValueError("initial_base_pose: expected [x, y, yaw] in m, m, rad")
+        if not self.recording_fps > 0:
+            raise ValueError(f"recording_fps: expected > 0, got {self.recording_fps}")
+
+
+def load_robot_config(filename: str | Path = CONFIGS_DIR / "robot.yaml") -> RobotConfig:
+    return load_typed(RobotConfig, filename)
+
+
+def load_controller_config(
+    filename: str | Path = CONFIGS_DIR / "controller.yaml",
+) -> ControllerConfig:
+    return load_typed(ControllerConfig, filename)
+
+
+def scenario_path(name: str) -> Path:
+    """Path of the scenario called ``name`` (a file path is accepted as is)."""
+    path = Path(name)
+    if path.suffix in (".yaml", ".yml"):
+        return path
+    path = CONFIGS_DIR / "scenarios" / f"{name}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in (CONFIGS_DIR / "scenarios").glob("*.yaml"))
+        raise ConfigError(f"{path}: unknown scenario {name!r} (known: {', '.join(known)})")
+    return path
+
+
+def load_scenario(name: str, overrides: list[str] = ()) -> Scenario:
+    return load_typed(Scenario, scenario_path(name), overrides=overrides)
+
+
+def resolve(scenario: Scenario) -> tuple[RobotConfig, ControllerConfig]:
+    """Loads the robot and controller files a scenario names (relative to ``configs/``)."""
+    return (
+        load_robot_config(CONFIGS_DIR / scenario.robot_config),
+        load_controller_config(CONFIGS_DIR / scenario.controller_config),
+    )

@@ -1,0 +1,23 @@
+# The robot at its home pose beside a pergola row with three bunches, one behind a leaf.
+robot_config: robot.yaml
+controller_config: controller.yaml
+duration: 2.0
+initial_base_pose: [0.0, 0.0, 0.0]
+station:
+  time_step: 0.002
+  contact_approximation: lagged
+  wrist_ft:
+    bias: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    force_noise_std: 0.05
+    torque_noise_std: 0.005
+    seed: 1
+vineyard:
+  post_xs: [-1.5, 1.5]
+  post_y: 1.1
+  cane_y: 0.8
+  cane_height: 1.8
+  bunches:
+    - {name: bunch_0, peduncle_top: [-0.45, 0.8, 1.72], mass: 0.30}
+    - {name: bunch_1, peduncle_top: [-0.10, 0.8, 1.70], mass: 0.25, occluded: true}
+    - {name: bunch_2, peduncle_top: [0.30, 0.8, 1.74], mass: 0.40}
+recording_fps: 32

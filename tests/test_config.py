@@ -1,0 +1,112 @@
+"""Config loading: every YAML in configs/ loads; bad input names the file, the key, the form."""
+
+from pathlib import Path
+
+import pytest
+
+from canopies_drake.config import CONFIGS_DIR, ConfigError, load_typed
+from canopies_drake.scenarios import (
+    ControllerConfig,
+    RobotConfig,
+    Scenario,
+    load_controller_config,
+    load_robot_config,
+    load_scenario,
+    resolve,
+)
+
+TABLE1_ARM_LOWER = [-0.73, -1.45, -2.41, -2.30, -2.42, -2.03, -3.48]
+TABLE1_ARM_UPPER = [1.44, 1.47, 2.41, 1.49, 2.42, 2.03, 1.28]
+
+
+@pytest.mark.parametrize("path", sorted((CONFIGS_DIR / "scenarios").glob("*.yaml")), ids=str)
+def test_every_scenario_loads_with_its_robot_and_controller(path):
+    scenario = load_scenario(str(path))
+    robot, controller = resolve(scenario)
+    assert len(robot.joints) == 16 and len(controller.posture_gain) == 16
+
+
+def test_robot_yaml_is_table1():
+    robot = load_robot_config()
+    assert robot.base.yaw == [-3.14, 3.14]
+    assert robot.limit("torso_yaw").position == [-1.60, 3.00]
+    assert robot.limit("torso_lift").position == [0.0, 0.30]
+    assert robot.limit("torso_yaw").velocity == [-0.7, 0.7]
+    assert robot.limit("torso_lift").velocity == [-0.2, 0.2]
+    for side in ("left", "right"):
+        for i in range(7):
+            limit = robot.limit(f"{side}_arm_{i + 1}")
+            assert limit.position == [TABLE1_ARM_LOWER[i], TABLE1_ARM_UPPER[i]]
+            assert limit.velocity == [-1.95, 1.95]
+
+
+def test_controller_yaml_is_table2():
+    c = load_controller_config()
+    assert (c.joint_limit_gain, c.virtual_wall_gain, c.self_collision_gain) == (10, 5, 10)
+    assert c.virtual_wall_min_distance == 0.3
+    t = c.self_collision_min_distance
+    assert (t.arm, t.torso, t.head) == (0.2, 0.35, 0.5)
+    assert c.autonomous.mass == [20, 3] and c.autonomous.damping == [253, 27]
+    assert c.autonomous.stiffness == [800, 60] and c.guided.stiffness == [0, 0]
+    assert c.posture_gain == [2.0, 0.5] + [10.0] * 14
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    return path
+
+
+def test_missing_file_names_the_file(tmp_path):
+    with pytest.raises(ConfigError, match=r"nope\.yaml: no such config file"):
+        load_typed(RobotConfig, tmp_path / "nope.yaml")
+
+
+def test_unknown_key_names_file_and_key(tmp_path):
+    path = _write(tmp_path, "period: 0.01\nself_collision_min_distance: {arm: 0.2, elbow: 1}\n")
+    with pytest.raises(ConfigError) as e:
+        load_typed(ControllerConfig, path)
+    assert str(path) in str(e.value)
+    assert "self_collision_min_distance.elbow: unknown key" in str(e.value)
+
+
+def test_wrong_type_names_key_and_expected_form(tmp_path):
+    path = _write(tmp_path, "station: {time_step: fast}\n")
+    with pytest.raises(ConfigError, match=r"bad\.yaml: station\.time_step: expected a number"):
+        load_typed(Scenario, path)
+    path = _write(tmp_path, "posture_gain: 3\n")
+    with pytest.raises(ConfigError, match=r"posture_gain: expected a list of a number"):
+        load_typed(ControllerConfig, path)
+
+
+def test_lower_above_upper_names_the_joint(tmp_path):
+    text = (CONFIGS_DIR / "robot.yaml").read_text().replace(
+        "{name: left_arm_4, position: [-2.30, 1.49]", "{name: left_arm_4, position: [1.49, -2.30]"
+    )
+    path = _write(tmp_path, text)
+    with pytest.raises(ConfigError) as e:
+        load_typed(RobotConfig, path)
+    message = str(e.value)
+    assert str(path) in message and "left_arm_4.position: lower 1.49 > upper -2.3" in message
+
+
+def test_wrong_joint_order_and_bad_home_are_rejected(tmp_path):
+    text = (CONFIGS_DIR / "robot.yaml").read_text()
+    swapped = text.replace("name: torso_yaw,", "name: TMP,").replace(
+        "name: torso_lift,", "name: torso_yaw,").replace("name: TMP,", "name: torso_lift,")
+    with pytest.raises(ConfigError, match="joints: expected the joints"):
+        load_typed(RobotConfig, _write(tmp_path, swapped))
+    with pytest.raises(ConfigError, match=r"home\.left_arm_1: 2\.0 outside the limits"):
+        load_typed(RobotConfig, _write(tmp_path, text.replace("left_arm_1: 0.7", "left_arm_1: 2.0")))
+
+
+def test_invalid_yaml_and_bad_overrides(tmp_path):
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_typed(Scenario, _write(tmp_path, "a: [1, 2\n"))
+    with pytest.raises(ConfigError, match=r"station\.time_stp: unknown key"):
+        load_scenario("home_pose", ["station.time_stp=0.001"])
+    with pytest.raises(ConfigError, match=r"time_step: expected 0 < time_step <= 0.01"):
+        load_scenario("home_pose", ["station.time_step=0.5"])
+    with pytest.raises(ConfigError, match="unknown scenario 'no_such'"):
+        load_scenario("no_such")
+    assert load_scenario("home_pose", ["station.time_step=0.001"]).station.time_step == 0.001
