@@ -182,14 +182,13 @@ class WristFTConfig:
 @dataclass
 class StationConfig:
     """The simulated station: plant time step [s], contact approximation (SAP family), servos,
-    F/T sensors, and the stiffness of the vine and gripper attachments of bunches."""
+    F/T sensors, and the natural frequency [rad/s] of the bunches' vine and gripper springs."""
 
     time_step: float = 0.002
     contact_approximation: str = "lagged"
     servo: ServoGains = field(default_factory=ServoGains)
     wrist_ft: WristFTConfig = field(default_factory=WristFTConfig)
-    attachment_stiffness: float = 2000.0
-    attachment_damping: float = 40.0
+    attachment_frequency: float = 60.0
     grasp_capture_radius: float = 0.04
 
     def validate(self) -> None:
@@ -201,8 +200,11 @@ class StationConfig:
                 f"contact_approximation: expected one of {allowed} (SAP family), "
                 f"got {self.contact_approximation!r}"
             )
-        if not (self.attachment_stiffness > 0 and self.attachment_damping >= 0):
-            raise ValueError("attachment_stiffness/damping: expected stiffness > 0, damping >= 0")
+        if not 0 < self.attachment_frequency * self.time_step <= 0.3:
+            raise ValueError(
+                "attachment_frequency: expected 0 < frequency [rad/s] x time_step <= 0.3 "
+                f"(explicit springs), got {self.attachment_frequency} x {self.time_step}"
+            )
 
 
 @dataclass

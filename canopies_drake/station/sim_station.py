@@ -170,18 +170,11 @@ def make_simulated_station(scenario: Scenario, robot: RobotConfig) -> Station:
             plant,
             robot_instance,
             bunches,
-            period=scenario.station.time_step,
-            stiffness=scenario.station.attachment_stiffness,
-            damping=scenario.station.attachment_damping,
+            natural_frequency=scenario.station.attachment_frequency,
             capture_radius=scenario.station.grasp_capture_radius,
         ),
     )
-    builder.Connect(plant.get_body_poses_output_port(), attachments.GetInputPort("body_poses"))
-    builder.Connect(
-        plant.get_body_spatial_velocities_output_port(),
-        attachments.GetInputPort("body_spatial_velocities"),
-    )
-    builder.Connect(robot_state, attachments.GetInputPort("robot_state"))
+    builder.Connect(plant.get_state_output_port(), attachments.GetInputPort("plant_state"))
     builder.Connect(
         attachments.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port()
     )

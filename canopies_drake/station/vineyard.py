@@ -41,6 +41,22 @@ class BunchHandle:
     body_name: str = "peduncle"
 
 
+def bunch_mass_properties(bunch: BunchConfig) -> tuple[np.ndarray, float]:
+    """The bunch's centre of mass in P (m) and its smallest central moment of inertia (kg·m²)."""
+    a, _, c = BERRY_RADII
+    z_berries, z_stem = -PEDUNCLE_LENGTH - c, -PEDUNCLE_LENGTH / 2
+    m_berries = bunch.mass - PEDUNCLE_MASS
+    z = (m_berries * z_berries + PEDUNCLE_MASS * z_stem) / bunch.mass
+    # About a horizontal axis through the COM (the smaller of the two distinct moments).
+    i_min = min(
+        m_berries * 2 * a**2 / 5,
+        m_berries * (a**2 + c**2) / 5
+        + m_berries * (z_berries - z) ** 2
+        + PEDUNCLE_MASS * (z_stem - z) ** 2,
+    )
+    return np.array([0.0, 0.0, z]), i_min
+
+
 def _inertial(mass, radii, z):
     a, b, c = radii
     ixx, iyy, izz = mass * (b**2 + c**2) / 5, mass * (a**2 + c**2) / 5, mass * (a**2 + b**2) / 5

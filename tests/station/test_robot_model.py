@@ -40,10 +40,14 @@ def test_model_limits_match_robot_yaml(plant):
     robot = load_robot_config()
     for limit in robot.joints:
         joint = plant.GetJointByName(limit.name)
-        assert [joint.position_lower_limits()[0], joint.position_upper_limits()[0]] == pytest.approx(
-            limit.position)
-        assert [joint.velocity_lower_limits()[0], joint.velocity_upper_limits()[0]] == pytest.approx(
-            limit.velocity)
+        assert [
+            joint.position_lower_limits()[0],
+            joint.position_upper_limits()[0],
+        ] == pytest.approx(limit.position)
+        assert [
+            joint.velocity_lower_limits()[0],
+            joint.velocity_upper_limits()[0],
+        ] == pytest.approx(limit.velocity)
     for name in ("base_x", "base_y"):
         assert plant.GetJointByName(name).type_name() == "prismatic"
     assert plant.GetJointByName("base_yaw").type_name() == "revolute"
@@ -66,16 +70,21 @@ def test_every_commanded_joint_and_tool_joint_is_actuated(plant):
 
 def test_masses_and_frames(plant):
     context = plant.CreateDefaultContext()
-    tool_bodies = ["left_tool_link", "left_gripper_finger_a_link", "left_gripper_finger_b_link",
-                   "left_cutter_link"]
+    tool_bodies = [
+        "left_tool_link",
+        "left_gripper_finger_a_link",
+        "left_gripper_finger_b_link",
+        "left_cutter_link",
+    ]
     tool_mass = sum(plant.GetBodyByName(b).default_mass() for b in tool_bodies)
     assert tool_mass == pytest.approx(0.65)
     arm = [plant.GetBodyByName(f"left_arm_{i}_link").default_mass() for i in range(1, 8)]
     assert arm == pytest.approx([1.121, 1.044, 1.162, 1.044, 0.872, 0.708, 0.102])
     assert 150 < plant.CalcTotalMass(context) < 250
     for name in ["head_camera_optical", "torso_box_frame", "head_sphere_frame"] + [
-        f"{s}_{f}" for s in SIDES for f in
-        ["tcp", "wrist_camera_optical", "cp_1", "cp_2", "cp_3", "cp_4", "cp_5"]
+        f"{s}_{f}"
+        for s in SIDES
+        for f in ["tcp", "wrist_camera_optical", "cp_1", "cp_2", "cp_3", "cp_4", "cp_5"]
     ]:
         plant.GetFrameByName(name)
     assert plant.GetJointByName("left_wrist_ft_joint").type_name() == "weld"

@@ -1,0 +1,212 @@
+"""The simulated station: velocity servos, unicycle base, wrist F/T, bunch cut/grasp/release."""
+
+import numpy as np
+import pytest
+from pydrake.math import RotationMatrix
+from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.solvers import Solve
+from pydrake.systems.analysis import Simulator
+
+from canopies_drake.joint_order import ARM_JOINTS, COMMANDED_VELOCITIES, MEASURED_JOINTS
+from canopies_drake.scenarios import BunchConfig, load_robot_config, load_scenario
+from canopies_drake.station.sim_station import home_positions, make_parser, make_simulated_station
+from canopies_drake.station.vineyard import P_PG
+
+G = 9.81
+TOOL_MASS = 0.65
+INPUTS = {
+    "joint_velocity_command": 18,
+    "head_position_command": 2,
+    "tool_command_left": 2,
+    "tool_command_right": 2,
+    "wrench_external_W_left": 6,
+    "wrench_external_W_right": 6,
+}
+
+
+class Rig:
+    """A station in a simulator with every input fixed, and helpers to poke it."""
+
+    def __init__(self, scenario, robot, q0=None):
+        self.station = make_simulated_station(scenario, robot)
+        self.diagram = self.station.diagram
+        self.context = self.diagram.CreateDefaultContext()
+        self.inputs = {
+            n: self.diagram.GetInputPort(n).FixValue(self.context, np.zeros(k))
+            for n, k in INPUTS.items()
+        }
+        if q0 is not None:
+            self.station.set_robot_positions(self.context, q0)
+        self.simulator = Simulator(self.diagram, self.context)
+        self.simulator.Initialize()
+
+    def set(self, name, value):
+        self.inputs[name].GetMutableData().set_value(np.asarray(value, float))
+
+    def out(self, name):
+        return self.diagram.GetOutputPort(name).Eval(self.context).copy()
+
+    def advance(self, dt):
+        self.simulator.AdvanceTo(self.context.get_time() + dt)
+
+    def frame_pose(self, name):
+        plant = self.station.plant
+        return plant.GetFrameByName(name).CalcPoseInWorld(plant.GetMyContextFromRoot(self.context))
+
+    def wrench_W(self, side):
+        """The raw wrist wrench's force re-expressed in W."""
+        R_WS = self.frame_pose(f"{side}_tool_link").rotation()
+        return R_WS @ self.out(f"wrench_S_{side}")[:3]
+
+
+def quiet_scenario(bunches=()):
+    scenario = load_scenario("home_pose")
+    scenario.station.wrist_ft.force_noise_std = 0.0
+    scenario.station.wrist_ft.torque_noise_std = 0.0
+    scenario.vineyard.bunches = list(bunches)
+    return scenario
+
+
+def test_constant_velocity_commands_are_tracked():
+    """Each torso/arm joint tracks its own constant command: steady-state error < 1 %."""
+    robot = load_robot_config()
+    rig = Rig(quiet_scenario(), robot)
+    rng = np.random.default_rng(3)
+    command = np.zeros(18)
+    command[2:] = rng.choice([-1, 1], 16) * rng.uniform(0.1, 0.3, 16)
+    command[3] = 0.05  # lift, m/s
+    rig.set("joint_velocity_command", command)
+    rig.advance(0.6)
+    q0 = rig.out("joint_position_measured")
+    rig.advance(0.4)
+    v = rig.out("joint_velocity_measured")
+    q1 = rig.out("joint_position_measured")
+    # Measured layout has the base as 3 entries; torso/arms are entries 3.. (commanded 2..).
+    np.testing.assert_allclose(v[3:], command[2:], rtol=0.01, atol=2e-3)
+    np.testing.assert_allclose((q1 - q0)[3:] / 0.4, command[2:], rtol=0.01, atol=2e-3)
+
+
+def test_base_follows_the_unicycle_without_lateral_slip():
+    robot = load_robot_config()
+    rig = Rig(quiet_scenario(), robot)
+    command = np.zeros(18)
+    command[:2] = (0.3, 0.25)  # v [m/s], ω [rad/s]
+    rig.set("joint_velocity_command", command)
+    rig.advance(0.8)
+    for _ in range(4):
+        rig.advance(0.2)
+        x_dot, y_dot, yaw_rate = rig.out("joint_velocity_measured")[:3]
+        yaw = rig.out("joint_position_measured")[2]
+        forward = x_dot * np.cos(yaw) + y_dot * np.sin(yaw)
+        lateral = -x_dot * np.sin(yaw) + y_dot * np.cos(yaw)
+        assert forward == pytest.approx(0.3, rel=0.01)
+        assert abs(lateral) < 1e-3
+        assert yaw_rate == pytest.approx(0.25, rel=0.01)
+    assert rig.out("joint_position_measured")[2] == pytest.approx(0.25 * 1.6, rel=0.02)
+
+
+def test_wrist_ft_reads_tool_weight_and_pushes_with_documented_sign():
+    robot = load_robot_config()
+    rig = Rig(quiet_scenario(), robot)
+    rig.advance(0.5)
+    for side in ("left", "right"):
+        np.testing.assert_allclose(rig.wrench_W(side), [0, 0, -TOOL_MASS * G], atol=0.02)
+    push = np.array([5.0, -3.0, 2.0])
+    rig.set("wrench_external_W_left", np.concatenate((push, np.zeros(3))))
+    rig.advance(0.5)  # the stiff servos hold the arm; at rest the sensor reads the push
+    np.testing.assert_allclose(rig.wrench_W("left"), push + [0, 0, -TOOL_MASS * G], atol=0.05)
+    np.testing.assert_allclose(rig.wrench_W("right"), [0, 0, -TOOL_MASS * G], atol=0.02)
+
+
+def test_wrist_ft_bias_and_noise_are_applied_and_repeatable():
+    robot = load_robot_config()
+    scenario = quiet_scenario()
+    scenario.station.wrist_ft.bias = [1.0, 0, 0, 0, 0, 0.1]
+    scenario.station.wrist_ft.force_noise_std = 0.2
+    runs = []
+    for _ in range(2):
+        rig = Rig(scenario, robot)
+        samples = []
+        for _ in range(200):
+            rig.advance(0.002)
+            samples.append(rig.out("wrench_S_left"))
+        runs.append(np.array(samples))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    assert np.std(np.diff(runs[0][:, 1])) == pytest.approx(0.2 * np.sqrt(2), rel=0.25)
+
+
+def _pose_over_box(robot):
+    """Joint positions (measured layout) with the left TCP over the box, approach pointing down."""
+    plant = MultibodyPlant(0.0)
+    make_parser(plant).AddModels(url=robot.model_url)
+    plant.Finalize()
+    ik = InverseKinematics(plant)
+    tcp = plant.GetFrameByName("left_tcp")
+    target = np.array([0.30, 0.0, 0.95])
+    ik.AddPositionConstraint(tcp, [0, 0, 0], plant.world_frame(), target - 0.005, target + 0.005)
+    ik.AddOrientationConstraint(
+        tcp, RotationMatrix(), plant.world_frame(), RotationMatrix.MakeXRotation(np.pi), 0.05
+    )
+    names = [n for n in MEASURED_JOINTS if n not in ARM_JOINTS["left"]]
+    home = home_positions(robot)
+    q = ik.q()
+    for name in names:  # everything but the left arm stays at home
+        j = plant.GetJointByName(name)
+        value = home[MEASURED_JOINTS.index(name)]
+        ik.prog().AddBoundingBoxConstraint(value, value, q[j.position_start()])
+    guess = np.zeros(plant.num_positions())
+    for name in MEASURED_JOINTS:
+        guess[plant.GetJointByName(name).position_start()] = home[MEASURED_JOINTS.index(name)]
+    result = Solve(ik.prog(), guess)
+    assert result.is_success()
+    qs = result.GetSolution(q)
+    q0 = home.copy()
+    for name in ARM_JOINTS["left"]:
+        q0[MEASURED_JOINTS.index(name)] = qs[plant.GetJointByName(name).position_start()]
+    return q0, target
+
+
+def test_bunch_is_held_on_the_vine_cut_carried_weighed_and_dropped_into_the_box():
+    robot = load_robot_config()
+    q0, p_WT = _pose_over_box(robot)
+    mass = 0.25
+    # The bunch grows where the left tool's centre point is, so closing the gripper grasps it.
+    top = p_WT - P_PG
+    bunch = BunchConfig(name="bunch", peduncle_top=list(top), mass=mass)
+    rig = Rig(quiet_scenario([bunch]), robot, q0)
+    body = rig.station.plant.GetBodyByName("peduncle", rig.station.bunches[0].model_instance)
+
+    def bunch_position():
+        return body.EvalPoseInWorld(
+            rig.station.plant.GetMyContextFromRoot(rig.context)
+        ).translation()
+
+    rig.advance(0.5)
+    assert list(rig.out("bunch_status")) == [1, 0]  # on the vine, not held
+    np.testing.assert_allclose(bunch_position(), top, atol=3e-3)  # the vine holds it
+    before = rig.wrench_W("left")
+    np.testing.assert_allclose(before, [0, 0, -TOOL_MASS * G], atol=0.03)
+
+    rig.set("tool_command_left", [1.0, 0.0])  # close the gripper
+    rig.advance(0.5)
+    assert list(rig.out("bunch_status")) == [1, 1]  # held by the left gripper, still on the vine
+    rig.set("tool_command_left", [1.0, 1.0])  # cut
+    rig.advance(1.0)
+    assert list(rig.out("bunch_status")) == [0, 1]
+    after = rig.wrench_W("left")
+    np.testing.assert_allclose(after - before, [0, 0, -mass * G], atol=0.03)
+
+    rig.set("tool_command_left", [0.0, 0.0])  # open: release over the box
+    rig.advance(2.0)
+    assert list(rig.out("bunch_status")) == [0, 0]
+    box = rig.frame_pose("collecting_box")
+    p_box_bunch = box.inverse() @ bunch_position()
+    assert abs(p_box_bunch[0]) < 0.2 and abs(p_box_bunch[1]) < 0.25  # inside the walls
+    assert 0.0 < p_box_bunch[2] < 0.35  # resting low in the box, not on the floor outside
+    assert np.linalg.norm(rig.out("joint_velocity_measured")) < 0.05
+    np.testing.assert_allclose(rig.wrench_W("left"), before, atol=0.03)
+
+
+def test_command_vector_names_are_the_commanded_layout():
+    assert COMMANDED_VELOCITIES[0:2] == ("base_v", "base_omega")
