@@ -80,8 +80,13 @@ def test_wrong_type_names_key_and_expected_form(tmp_path):
 
 
 def test_lower_above_upper_names_the_joint(tmp_path):
-    text = (CONFIGS_DIR / "robot.yaml").read_text().replace(
-        "{name: left_arm_4, position: [-2.30, 1.49]", "{name: left_arm_4, position: [1.49, -2.30]"
+    text = (
+        (CONFIGS_DIR / "robot.yaml")
+        .read_text()
+        .replace(
+            "{name: left_arm_4, position: [-2.30, 1.49]",
+            "{name: left_arm_4, position: [1.49, -2.30]",
+        )
     )
     path = _write(tmp_path, text)
     with pytest.raises(ConfigError) as e:
@@ -92,12 +97,17 @@ def test_lower_above_upper_names_the_joint(tmp_path):
 
 def test_wrong_joint_order_and_bad_home_are_rejected(tmp_path):
     text = (CONFIGS_DIR / "robot.yaml").read_text()
-    swapped = text.replace("name: torso_yaw,", "name: TMP,").replace(
-        "name: torso_lift,", "name: torso_yaw,").replace("name: TMP,", "name: torso_lift,")
+    swapped = (
+        text.replace("name: torso_yaw,", "name: TMP,")
+        .replace("name: torso_lift,", "name: torso_yaw,")
+        .replace("name: TMP,", "name: torso_lift,")
+    )
     with pytest.raises(ConfigError, match="joints: expected the joints"):
         load_typed(RobotConfig, _write(tmp_path, swapped))
     with pytest.raises(ConfigError, match=r"home\.left_arm_1: 2\.0 outside the limits"):
-        load_typed(RobotConfig, _write(tmp_path, text.replace("left_arm_1: 0.7", "left_arm_1: 2.0")))
+        load_typed(
+            RobotConfig, _write(tmp_path, text.replace("left_arm_1: 0.7", "left_arm_1: 2.0"))
+        )
 
 
 def test_invalid_yaml_and_bad_overrides(tmp_path):
