@@ -17,7 +17,7 @@ demo: $(STAMP)
 	$(VENV)/bin/canopies-drake run home_pose --out runs
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check canopies_drake tests bench
+	$(VENV)/bin/ruff check .
 
 test: lint
 	$(VENV)/bin/python -m pytest -q $(PYTEST_ARGS)
