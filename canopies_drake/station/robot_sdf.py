@@ -227,6 +227,8 @@ def _base() -> list[str]:
 def _torso_and_head() -> list[str]:
     column = _box("column", (0.23, 0.25, 0.37), (0, 0, 0.185), "0.85 0.85 0.85 1")
     upper = _box("torso", (0.25, 0.30, 0.45), (0, 0, 0.20), "0.9 0.9 0.9 1")
+    # The sleeve that slides over the column, so the lift shows no gap (visual only).
+    upper += _box("sleeve", (0.21, 0.23, 0.32), (0, 0, -0.14), "0.8 0.8 0.8 1", collide=False)
     head = _box("head", (0.15, 0.20, 0.12), (0.02, 0, 0.06), "0.3 0.3 0.35 1")
     return [
         _link(

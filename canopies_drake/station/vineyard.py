@@ -28,6 +28,10 @@ P_PG = np.array([0.0, 0.0, -PEDUNCLE_LENGTH / 2])
 BERRY_RADII = (0.065, 0.065, 0.10)  # ellipsoid semi-axes, m
 BERRY_COLLISION_RADIUS = 0.07
 
+#: The leaf in front of an occluded peduncle: its size (m) and its centre's offset from P.
+OCCLUDING_LEAF_SIZE = (0.22, 0.01, 0.20)
+OCCLUDING_LEAF_OFFSET = (0.0, -0.07, -0.06)
+
 _GREEN = "0.2 0.55 0.15 1"
 _WOOD = "0.45 0.3 0.15 1"
 
@@ -153,12 +157,8 @@ def trellis_sdf(config: VineyardConfig) -> str:
         )
     for b in config.bunches:
         if b.occluded:
-            x, y, z = b.peduncle_top
-            links.append(
-                _box_link(
-                    f"leaf_{b.name}", (0.22, 0.01, 0.20), (x, y - 0.07, z - 0.06), _GREEN, False
-                )
-            )
+            center = np.add(b.peduncle_top, OCCLUDING_LEAF_OFFSET)
+            links.append(_box_link(f"leaf_{b.name}", OCCLUDING_LEAF_SIZE, center, _GREEN, False))
     joints = "".join(
         f'<joint name="{link.split(chr(34))[1]}_weld" type="fixed"><parent>world</parent>'
         f"<child>{link.split(chr(34))[1]}</child></joint>"
