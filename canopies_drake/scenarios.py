@@ -11,6 +11,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from canopies_drake.config import CONFIGS_DIR, ConfigError, check_interval, load_typed
 from canopies_drake.joint_order import ARM_JOINTS, MEASURED_JOINTS, TORSO_JOINTS
 
@@ -47,6 +49,105 @@ class BaseLimits:
 
 
 @dataclass
+class TrackedPoint:
+    """A point fixed on a robot frame, at ``offset`` (m) in that frame."""
+
+    name: str = ""
+    frame: str = ""
+    offset: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+    def validate(self) -> None:
+        if not self.name or not self.frame or len(self.offset) != 3:
+            raise ValueError(f"{self.name or '?'}: expected name, frame and offset [x, y, z]")
+
+
+@dataclass
+class VirtualWallConfig:
+    """A plane fixed in ``frame`` through three points (in that frame, m). Its normal
+    (p2 − p1) × (p3 − p1) points to the allowed side; ``points`` stay on that side."""
+
+    name: str = ""
+    frame: str = "base_link"
+    plane: list[list[float]] = field(default_factory=list)
+    points: list[str] = field(default_factory=list)
+
+    def validate(self) -> None:
+        if len(self.plane) != 3 or any(len(p) != 3 for p in self.plane):
+            raise ValueError(f"{self.name}.plane: expected three points [[x, y, z], x3]")
+        a, b, c = (np.asarray(p, float) for p in self.plane)
+        if np.linalg.norm(np.cross(b - a, c - a)) < 1e-9:
+            raise ValueError(f"{self.name}.plane: the three points are collinear")
+
+
+@dataclass
+class ObstacleConfig:
+    """Something the arms keep away from: a ``point`` (points: [p]), a ``segment``
+    (points: [a, b], distance to its closest point, i.e. a capsule axis) or a ``box``
+    (``frame`` at its centre, full ``size`` in m; distance to its surface)."""
+
+    name: str = ""
+    kind: str = "point"
+    points: list[str] = field(default_factory=list)
+    frame: str = ""
+    size: list[float] = field(default_factory=list)
+
+    def validate(self) -> None:
+        counts = {"point": 1, "segment": 2, "box": 0}
+        if self.kind not in counts:
+            raise ValueError(f"{self.name}.kind: expected point, segment or box, got {self.kind!r}")
+        if len(self.points) != counts[self.kind]:
+            raise ValueError(
+                f"{self.name}.points: a {self.kind} needs {counts[self.kind]} tracked points"
+            )
+        if self.kind == "box" and (not self.frame or len(self.size) != 3 or min(self.size) <= 0):
+            raise ValueError(f"{self.name}: a box needs a frame and a positive size [x, y, z]")
+
+
+@dataclass
+class CollisionPairsConfig:
+    """One self-collision row per point of ``points``, against ``obstacle``, with the minimum
+    distance named by ``threshold`` (a key of the controller's self_collision_min_distance)."""
+
+    obstacle: str = ""
+    points: list[str] = field(default_factory=list)
+    threshold: str = "arm"
+
+    def validate(self) -> None:
+        if self.threshold not in ("arm", "torso", "head"):
+            raise ValueError(f"{self.obstacle}.threshold: expected arm, torso or head")
+
+
+@dataclass
+class SafetyGeometry:
+    """The points, walls and obstacles of the safety tasks (Sections 5.1.2–5.1.3)."""
+
+    points: list[TrackedPoint] = field(default_factory=list)
+    walls: list[VirtualWallConfig] = field(default_factory=list)
+    obstacles: list[ObstacleConfig] = field(default_factory=list)
+    pairs: list[CollisionPairsConfig] = field(default_factory=list)
+
+    def validate(self) -> None:
+        names = [p.name for p in self.points]
+        if len(set(names)) != len(names):
+            raise ValueError("points: names must be unique")
+        obstacles = {o.name for o in self.obstacles}
+        for w in self.walls:
+            for p in w.points:
+                if p not in names:
+                    raise ValueError(f"walls.{w.name}.points: unknown point {p!r}")
+        for o in self.obstacles:
+            for p in o.points:
+                if p not in names:
+                    raise ValueError(f"obstacles.{o.name}.points: unknown point {p!r}")
+        for pair in self.pairs:
+            if pair.obstacle not in obstacles:
+                raise ValueError(f"pairs: unknown obstacle {pair.obstacle!r}")
+            for p in pair.points:
+                if p not in names:
+                    raise ValueError(f"pairs.{pair.obstacle}.points: unknown point {p!r}")
+
+
+@dataclass
 class RobotConfig:
     """The robot's model and the limits the controller enforces (``configs/robot.yaml``).
 
@@ -59,6 +160,7 @@ class RobotConfig:
     base: BaseLimits = field(default_factory=BaseLimits)
     joints: list[JointLimit] = field(default_factory=list)
     home: dict[str, float] = field(default_factory=dict)
+    safety: SafetyGeometry = field(default_factory=SafetyGeometry)
 
     def validate(self) -> None:
         expected = list(TORSO_JOINTS + ARM_JOINTS["left"] + ARM_JOINTS["right"])

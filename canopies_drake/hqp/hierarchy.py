@@ -1,0 +1,206 @@
+"""Task hierarchies: which tasks sit at which priority level, loaded from ``configs/hierarchies``.
+
+A hierarchy file lists levels from the highest priority down, each with its tasks::
+
+    levels:
+      - name: joint_limits
+        tasks: [{task: joint_limits}]
+      - name: safety
+        tasks: [{task: self_collisions}, {task: virtual_walls}]
+      - name: operational
+        tasks: [{task: admittance, sides: [left, right]}]
+
+Task names: ``joint_limits``, ``virtual_walls``, ``self_collisions``, ``admittance``,
+``hand_guiding``, ``posture``. Parameters come from the robot config (limits, safety geometry)
+and the controller config (Table 2); ``sides`` picks the arms of an operational task and
+``gain`` overrides the posture gains (16 values).
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from canopies_drake.config import CONFIGS_DIR, load_typed
+from canopies_drake.hqp.solver import Level
+from canopies_drake.hqp.tasks import (
+    Admittance,
+    HandGuiding,
+    JointLimits,
+    Posture,
+    Rows,
+    SelfCollisions,
+    Task,
+    TaskInputs,
+    VirtualWalls,
+)
+from canopies_drake.joint_order import SIDES, TORSO_JOINTS
+from canopies_drake.kinematics import KinematicState
+from canopies_drake.scenarios import AdmittanceGains, ControllerConfig, RobotConfig
+
+TASK_NAMES = (
+    "joint_limits",
+    "virtual_walls",
+    "self_collisions",
+    "admittance",
+    "hand_guiding",
+    "posture",
+)
+
+
+@dataclass
+class TaskSpec:
+    task: str = ""
+    sides: list[str] = field(default_factory=lambda: list(SIDES))
+    gain: list[float] = field(default_factory=list)
+
+    def validate(self) -> None:
+        if self.task not in TASK_NAMES:
+            raise ValueError(f"task: unknown task {self.task!r} (known: {', '.join(TASK_NAMES)})")
+        for side in self.sides:
+            if side not in SIDES:
+                raise ValueError(f"{self.task}.sides: unknown side {side!r}, expected left/right")
+        if self.gain and len(self.gain) != 16:
+            raise ValueError(
+                f"{self.task}.gain: expected 16 gains (torso yaw, lift, 14 arm joints), "
+                f"got {len(self.gain)}"
+            )
+        if self.gain and self.task != "posture":
+            raise ValueError(f"{self.task}.gain: only the posture task takes a gain")
+
+
+@dataclass
+class LevelSpec:
+    name: str = ""
+    tasks: list[TaskSpec] = field(default_factory=list)
+
+    def validate(self) -> None:
+        if not self.tasks:
+            raise ValueError(f"{self.name}.tasks: a level needs at least one task")
+
+
+@dataclass
+class HierarchyConfig:
+    levels: list[LevelSpec] = field(default_factory=list)
+
+    def validate(self) -> None:
+        if not self.levels:
+            raise ValueError("levels: expected at least one level")
+
+
+def load_hierarchy_config(name: str) -> HierarchyConfig:
+    """Loads ``configs/hierarchies/NAME.yaml`` (or a path ending in .yaml)."""
+    path = CONFIGS_DIR / "hierarchies" / f"{name}.yaml" if not name.endswith(".yaml") else name
+    return load_typed(HierarchyConfig, path)
+
+
+def admittance_diagonals(gains: AdmittanceGains):
+    """(K_m, K_d, K_p) as 6-vector diagonals from [translational, rotational] pairs."""
+    return tuple(
+        np.repeat(np.asarray(v, float), 3) for v in (gains.mass, gains.damping, gains.stiffness)
+    )
+
+
+def command_limits(robot: RobotConfig):
+    """Position and velocity limits of the 18 commanded velocities, in command order."""
+    joints = [robot.limit(n) for n in TORSO_JOINTS] + [
+        j for j in robot.joints if j.name not in TORSO_JOINTS
+    ]
+    q_lo = [-np.inf, robot.base.yaw[0]] + [j.position[0] for j in joints]
+    q_hi = [np.inf, robot.base.yaw[1]] + [j.position[1] for j in joints]
+    v_lo = [robot.base.linear_velocity[0], robot.base.angular_velocity[0]] + [
+        j.velocity[0] for j in joints
+    ]
+    v_hi = [robot.base.linear_velocity[1], robot.base.angular_velocity[1]] + [
+        j.velocity[1] for j in joints
+    ]
+    return (np.array(q_lo), np.array(q_hi), np.array(v_lo), np.array(v_hi))
+
+
+class Hierarchy:
+    """Tasks by priority level; :meth:`levels` stacks their rows into solver levels."""
+
+    def __init__(self, levels: list[tuple[str, list[Task]]]):
+        self.names = [name for name, _ in levels]
+        self.tasks = [tasks for _, tasks in levels]
+        self.last_rows: dict[str, Rows] = {}
+
+    def task(self, name: str) -> Task:
+        return next(t for tasks in self.tasks for t in tasks if t.name == name)
+
+    def levels(self, state: KinematicState, inputs: TaskInputs) -> list[Level]:
+        """The solver levels for this tick; each task's rows stay in ``last_rows``."""
+        out = []
+        self.last_rows = {}
+        for name, tasks in zip(self.names, self.tasks, strict=True):
+            rows = [t.rows(state, inputs) for t in tasks]
+            for t, r in zip(tasks, rows, strict=True):
+                self.last_rows[t.name] = r
+            out.append(
+                Level(
+                    np.vstack([r.A for r in rows]),
+                    np.concatenate([r.lower for r in rows]),
+                    np.concatenate([r.upper for r in rows]),
+                    name=name,
+                )
+            )
+        return out
+
+
+def build_hierarchy(
+    config: HierarchyConfig,
+    robot: RobotConfig,
+    controller: ControllerConfig,
+    point_names: tuple[str, ...],
+    home_q16: np.ndarray,
+    velocity_scale: float = 1.0,
+) -> Hierarchy:
+    """Builds the tasks of ``config`` with the robot's limits and Table 2's parameters.
+
+    ``home_q16`` is the posture task's default target (torso and arms); ``velocity_scale``
+    shrinks every joint velocity limit (the paper's Section 6.1.1 uses ±0.5 rad/s).
+    """
+    safety = robot.safety
+    thresholds = controller.self_collision_min_distance
+    q_lo, q_hi, v_lo, v_hi = command_limits(robot)
+    levels = []
+    for level in config.levels:
+        tasks: list[Task] = []
+        for spec in level.tasks:
+            if spec.task == "joint_limits":
+                tasks.append(
+                    JointLimits(
+                        q_lo,
+                        q_hi,
+                        v_lo * velocity_scale,
+                        v_hi * velocity_scale,
+                        controller.joint_limit_gain,
+                    )
+                )
+            elif spec.task == "virtual_walls":
+                walls = [(w.frame, w.plane, w.points) for w in safety.walls]
+                tasks.append(
+                    VirtualWalls(
+                        walls,
+                        point_names,
+                        controller.virtual_wall_min_distance,
+                        controller.virtual_wall_gain,
+                    )
+                )
+            elif spec.task == "self_collisions":
+                pairs = [
+                    (p.obstacle, p.points, getattr(thresholds, p.threshold)) for p in safety.pairs
+                ]
+                tasks.append(
+                    SelfCollisions(
+                        safety.obstacles, pairs, point_names, controller.self_collision_gain
+                    )
+                )
+            elif spec.task in ("admittance", "hand_guiding"):
+                gains = controller.autonomous if spec.task == "admittance" else controller.guided
+                cls = Admittance if spec.task == "admittance" else HandGuiding
+                diag = admittance_diagonals(gains)
+                tasks.append(cls(spec.sides, {s: diag for s in spec.sides}, controller.period))
+            else:
+                tasks.append(Posture(spec.gain or controller.posture_gain, home_q16))
+        levels.append((level.name, tasks))
+    return Hierarchy(levels)

@@ -1,0 +1,848 @@
+"""Strict-priority hierarchical QP (HQP) on joint velocities, Section 3.3 of the paper.
+
+Math (Eq. (8)-(10)). A hierarchy is an ordered list of levels, highest priority first; level ``i``
+holds the rows ``lower_i <= A_i qd <= upper_i`` (``lower == upper`` is an equality row, ``±inf`` a
+missing side). Level ``i`` is the QP
+
+    min_{qd, w_i}  1/2 qd^T Q_i qd + w_i^T Q_wi w_i
+    s.t.           lower_k <= A_k qd + w_k* <= upper_k      for every k < i
+                   lower_i <= A_i qd + w_i  <= upper_i
+
+where ``w_k*`` is the optimal slack of level ``k``, fixed once level ``k`` is solved. Here
+``Q_i = damping * I`` for every level and ``Q_wi = diag(slack_weight_i)`` (identity by default).
+For a given ``qd`` the best slack is ``w_i = clip(A_i qd, lower_i, upper_i) - A_i qd``, so each
+level minimises its weighted squared distance to its feasible band while every level above keeps
+exactly the violation it was left with. The command is the ``qd`` of the last level.
+
+Units: ``qd`` is in whatever the rows are written in (rad/s and m/s for the velocity controller of
+the paper); a row's slack has that row's units. ``violations`` are Euclidean norms of the slacks.
+
+Robustness measures, and why:
+
+* Fixed rows are relaxed. Eq. (10) taken literally fixes every higher row at its optimum; the
+  active fixed inequalities plus the fixed equalities of a partially met level then outnumber the
+  free degrees of freedom and are inconsistent at round-off level, which makes the lower QPs
+  degenerate or falsely infeasible. So each fixed inequality row is widened by ``tolerance`` on
+  both sides, and the equality rows of a level that was not met become a ``±tolerance`` band. The
+  equality rows of a met level stay exact equalities (they are consistent by construction). A
+  lower level may therefore spend up to ``tolerance`` of a higher level's rows.
+* Box rows (:meth:`Level.box`, or any rows that each select one joint) are fixed as simple
+  bounds on ``qd``, always widened by ``tolerance`` so that bounds merged from several rows
+  cannot cross by round-off. A box level under simple bounds only (the joint limits at the top)
+  has a closed-form solution, used instead of a QP.
+* The fixed slack ``w_k*`` is recomputed from the returned ``qd`` rather than read from a solver,
+  so ``qd_k*`` satisfies the rows fixed from it exactly; daqp's primal tolerance is kept 10x
+  below ``tolerance``, and a level whose fixed rows come out (just) infeasible has them widened to
+  contain the solution of the level above before it is retried.
+* Crossed bounds (``lower > upper`` in one row, e.g. a joint already past its limit, where the CBF
+  bound of Eq. (14) demands a faster recovery than the velocity limit of Eq. (15) allows) leave no
+  feasible slack at all. Both bounds of such a row are clamped to one value before solving:
+  ``crossed_bounds="nearest_zero"`` (default) takes the value of the crossed interval
+  ``[upper, lower]`` closest to zero, i.e. the least motion along that row; in the CBF-vs-velocity
+  case this is the velocity limit, the bound the hardware enforces anyway. ``"midpoint"`` takes
+  ``(lower + upper) / 2``. Clamped rows are reported in ``HQPSolution.clamped_rows``.
+* The damping keeps every level's Hessian positive definite (daqp needs it) and selects the
+  minimum-norm ``qd`` in whatever freedom all the levels leave, as null-space projection does.
+* daqp (an active-set method) now and then calls a degenerate but feasible level infeasible.
+  Such a level is retried cold, then in two other formulations, then with Clarabel (see
+  ``_DaqpBackend``). On random, deliberately degenerate hierarchies ~1 cascade in 150 needed a
+  retry and ~1 in 400 to 2000 reached Clarabel (~ms); the paper-shaped control loop of
+  ``bench/hqp_scaling.py`` needed none in 3000 ticks. Only if all of them fail, or a result is not
+  finite, is the command zero with ``HQPStatus.SOLVER_FAILURE``: stopping is the safe fallback,
+  a NaN command never is.
+
+Backends: ``"daqp"`` (dual active set; one persistent ``daqp.Model`` per level position, updated
+and warm-started from the previous tick) and ``"drake_clarabel"`` (Drake ``MathematicalProgram``
++ Clarabel interior point, rebuilt every call, ~ms; for cross-checks). The daqp backend solves
+over ``qd`` alone: the level's equality rows are folded into the cost (their slack is exactly
+``b - A qd``) and its inequality rows are daqp soft constraints whose penalty is the Eq. (10)
+slack term. The Clarabel backend states Eq. (10) literally, one slack variable per row, so the two
+are independent formulations of the same QP.
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import daqp
+import numpy as np
+
+__all__ = ["HQPSolution", "HQPStatus", "HierarchicalQP", "Level", "LevelStatus"]
+
+# daqp's sense flags: 0 a plain inequality, 5 an equality, 8 a soft constraint.
+_EQUALITY = 5
+_SOFT = 8
+
+
+@functools.lru_cache(maxsize=8)
+def _identity(n: int) -> np.ndarray:
+    """A shared, read-only identity: Level.box's default rows, built once per size."""
+    eye = np.eye(n)
+    eye.setflags(write=False)
+    return eye
+
+
+def _rows(bound, m: int) -> np.ndarray:
+    """A bound as one value per row; a scalar is repeated (np.broadcast_to is slower)."""
+    bound = np.asarray(bound, dtype=float)
+    return np.full(m, bound) if bound.ndim == 0 else bound
+
+
+@dataclass(frozen=True, eq=False)
+class Level:
+    """One priority level: the rows ``lower <= A @ qd <= upper``.
+
+    ``A`` is ``(m, n)``, ``lower``/``upper`` are ``(m,)``; ``±inf`` marks a missing side and
+    ``lower[j] == upper[j]`` an equality row. ``lower > upper`` is accepted and clamped by the
+    solver (module docstring). ``slack_weight`` is ``Q_w`` of Eq. (10): a positive scalar or one
+    weight per row. Treat a Level as immutable once built; build a new one every tick.
+
+    Raises ``ValueError`` naming the level on bad shapes, NaN, a non-finite ``A``, a row whose
+    lower bound is ``+inf`` or whose upper bound is ``-inf``, or a non-positive weight.
+    """
+
+    A: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    name: str = ""
+    slack_weight: float | np.ndarray = 1.0
+    # Derived once here so that the solver's per-tick loop does not redo them.
+    n_equalities: int = field(init=False, repr=False)
+    has_crossed_bounds: bool = field(init=False, repr=False)
+    # Set when every row selects one joint with coefficient 1 (Level.box, or identity rows):
+    # row j bounds qd[box_index[j]]; box_unique if no joint repeats, box_identity if box_index
+    # is 0..n-1.
+    box_index: np.ndarray | None = field(init=False, repr=False, default=None)
+    box_unique: bool = field(init=False, repr=False, default=False)
+    box_identity: bool = field(init=False, repr=False, default=False)
+
+    def __post_init__(self) -> None:
+        A = np.asarray(self.A, dtype=float)
+        lower = np.asarray(self.lower, dtype=float)
+        upper = np.asarray(self.upper, dtype=float)
+        if A.ndim != 2:
+            raise ValueError(f"level {self.name!r}: A must be 2-D (m, n), got shape {A.shape}")
+        m = A.shape[0]
+        if lower.shape != (m,) or upper.shape != (m,):
+            raise ValueError(
+                f"level {self.name!r}: lower and upper must have shape ({m},) to match A "
+                f"{A.shape}, got {lower.shape} and {upper.shape}"
+            )
+        # One pass over the bounds: the smallest gap is NaN if any bound is NaN or a row has the
+        # same infinity on both sides, -inf if a row has lower = +inf or upper = -inf.
+        gap = upper - lower
+        smallest_gap = gap.min() if m else 0.0
+        if not smallest_gap > -math.inf:
+            self._raise_bad_bounds(lower, upper)
+        if not math.isfinite(A.sum()):
+            raise ValueError(f"level {self.name!r}: A contains NaN or inf")
+        weight = self.slack_weight
+        if isinstance(weight, (int, float)):
+            if not 0.0 < weight < math.inf:
+                raise ValueError(f"level {self.name!r}: slack_weight must be positive and finite")
+            weight = float(weight)
+        else:
+            weight = np.asarray(weight, dtype=float)
+            if weight.shape != (m,):
+                raise ValueError(f"level {self.name!r}: slack_weight must be a scalar or ({m},)")
+            if not (np.isfinite(weight).all() and (weight > 0).all()):
+                raise ValueError(f"level {self.name!r}: slack_weight must be positive and finite")
+        object.__setattr__(self, "A", A)
+        object.__setattr__(self, "lower", lower)
+        object.__setattr__(self, "upper", upper)
+        object.__setattr__(self, "slack_weight", weight)
+        object.__setattr__(self, "n_equalities", int(np.count_nonzero(gap == 0.0)))
+        object.__setattr__(self, "has_crossed_bounds", bool(smallest_gap < 0.0))
+        # Rows that each select one joint (joint limits written as identity rows) are a box:
+        # the solver then uses the closed form and simple bounds. General rows pay one count;
+        # Level.box's shared identity is recognised without looking at it.
+        if m == A.shape[1] and A is _identity(m):
+            object.__setattr__(self, "box_index", np.arange(m))
+            object.__setattr__(self, "box_identity", True)
+            object.__setattr__(self, "box_unique", True)
+        elif m and np.count_nonzero(A) == m:
+            rows = np.arange(m)
+            index = A.argmax(axis=1)
+            # m nonzeros and a 1 in every row: exactly one entry, 1, per row. (count_nonzero is
+            # used over .all(), which costs several times more on small arrays.)
+            if np.count_nonzero(A[rows, index] == 1.0) == m:
+                identity = m == A.shape[1] and np.count_nonzero(index == rows) == m
+                object.__setattr__(self, "box_index", index)
+                object.__setattr__(self, "box_identity", identity)
+                object.__setattr__(self, "box_unique", identity or np.bincount(index).max() == 1)
+
+    def _raise_bad_bounds(self, lower: np.ndarray, upper: np.ndarray) -> None:
+        if np.isnan(lower).any() or np.isnan(upper).any():
+            raise ValueError(f"level {self.name!r}: lower or upper contains NaN")
+        raise ValueError(
+            f"level {self.name!r}: a row has lower = +inf or upper = -inf "
+            f"(rows {np.flatnonzero((lower == np.inf) | (upper == -np.inf)).tolist()})"
+        )
+
+    @property
+    def m(self) -> int:
+        """Number of rows."""
+        return self.A.shape[0]
+
+    @property
+    def n(self) -> int:
+        """Number of decision variables (joint velocities)."""
+        return self.A.shape[1]
+
+    @classmethod
+    def equality(cls, A, b, name: str = "", *, slack_weight: float | np.ndarray = 1.0) -> Level:
+        """Equality task ``A @ qd = b`` (``lower = upper = b``)."""
+        b = np.asarray(b, dtype=float)
+        return cls(A, b, b, name, slack_weight)
+
+    @classmethod
+    def box(
+        cls,
+        n: int,
+        lower,
+        upper,
+        name: str = "",
+        *,
+        index: np.ndarray | None = None,
+        slack_weight: float | np.ndarray = 1.0,
+    ) -> Level:
+        """Box rows ``lower[j] <= qd[index[j]] <= upper[j]``; ``index`` defaults to ``0..n-1``.
+
+        ``lower``/``upper`` are scalars or one value per row. ``index`` may repeat a joint, e.g. to
+        keep the joint-position CBF rows (Eq. (14)) and the velocity-limit rows (Eq. (15)) as
+        separate rows of one level. Once solved, box rows reach the levels below as simple bounds
+        on ``qd``, which daqp handles without constraint rows.
+        """
+        if index is None:
+            A = _identity(n)
+        else:
+            index = np.asarray(index)
+            if index.ndim != 1 or not np.issubdtype(index.dtype, np.integer):
+                raise ValueError(f"level {name!r}: index must be a 1-D integer array")
+            if index.size and (index.min() < 0 or index.max() >= n):
+                raise ValueError(f"level {name!r}: index out of range [0, {n})")
+            A = np.zeros((index.size, n))
+            A[np.arange(index.size), index] = 1.0
+        m = A.shape[0]
+        # The constructor recognises the selection rows as a box.
+        return cls(A, _rows(lower, m), _rows(upper, m), name, slack_weight)
+
+
+class HQPStatus(enum.StrEnum):
+    """Outcome of a whole cascade; the most severe condition wins.
+
+    ``OPTIMAL``: every level met. ``RELAXED``: some level is not fully met (its slack absorbs the
+    rest; the levels above are unaffected). ``CLAMPED_BOUNDS``: some row had crossed bounds that
+    were clamped (levels may also be relaxed, see ``HQPSolution.relaxed``). ``SOLVER_FAILURE``: a
+    level QP failed or gave a non-finite result; the command is zero.
+    """
+
+    OPTIMAL = "optimal"
+    RELAXED = "relaxed"
+    CLAMPED_BOUNDS = "clamped_bounds"
+    SOLVER_FAILURE = "solver_failure"
+
+
+class LevelStatus(enum.StrEnum):
+    """Outcome of one level: met (``||w|| <= slack_tolerance``), relaxed, failed, not solved."""
+
+    MET = "met"
+    RELAXED = "relaxed"
+    FAILED = "failed"
+    NOT_SOLVED = "not_solved"
+
+
+@dataclass(eq=False, slots=True)
+class HQPSolution:
+    """Result of :meth:`HierarchicalQP.solve`.
+
+    ``qdot`` (n,) is the command. ``slacks[i]`` is ``w_i* = clip(A_i qdot, lower_i, upper_i) -
+    A_i qdot`` for the returned command and the clamped bounds; ``violations[i] = ||w_i*||_2``.
+    ``clamped_rows[i]`` lists the rows of level ``i`` whose crossed bounds were clamped;
+    ``level_times_s[i]`` is the wall time spent on level ``i`` (assembly, QP, slack) in seconds.
+    On ``SOLVER_FAILURE`` the command is zero and the slacks describe that zero command, i.e.
+    what stopping costs each level. ``message`` names the failing level and why, or lists the
+    levels that needed a fallback formulation (empty in the normal case).
+    """
+
+    qdot: np.ndarray
+    slacks: list[np.ndarray]
+    violations: list[float]
+    status: HQPStatus
+    level_status: list[LevelStatus]
+    level_names: list[str]
+    level_times_s: list[float]
+    clamped_rows: list[np.ndarray]
+    message: str = ""
+
+    @property
+    def ok(self) -> bool:
+        """False only on solver failure; otherwise ``qdot`` is the (possibly relaxed) optimum."""
+        return self.status is not HQPStatus.SOLVER_FAILURE
+
+    @property
+    def relaxed(self) -> bool:
+        """True if some solved level was not fully met."""
+        return LevelStatus.RELAXED in self.level_status
+
+    @property
+    def clamped(self) -> bool:
+        """True if some row had crossed bounds that were clamped."""
+        return any(rows.size for rows in self.clamped_rows)
+
+
+class _Stack:
+    """Constraint rows in daqp's layout, grown level by level.
+
+    ``lower``/``upper``/``sense`` hold ``n`` simple bounds on ``qd`` (the fixed box rows, merged)
+    followed by one entry per general row, whose coefficients are the rows of ``A``. The first
+    ``rows`` general rows are fixed by solved levels (``sense`` ``_EQUALITY`` for an exact
+    equality, else 0); the space after them is scratch a backend may use for the level it solves.
+    """
+
+    def __init__(self, n: int, capacity: int) -> None:
+        self.capacity = capacity
+        self.A = np.zeros((capacity, n))
+        self.lower = np.empty(n + capacity)
+        self.upper = np.empty(n + capacity)
+        self.sense = np.zeros(n + capacity, dtype=np.intc)
+        self.rows = 0
+        # The A a backend already copied into the scratch rows, so that fixing it needs no copy.
+        self.scratch_A: np.ndarray | None = None
+
+    def contain(self, qd: np.ndarray) -> None:
+        """Widen the fixed rows and simple bounds just enough to contain ``qd``."""
+        n, rows = qd.shape[0], self.rows
+        np.minimum(self.lower[:n], qd, out=self.lower[:n])
+        np.maximum(self.upper[:n], qd, out=self.upper[:n])
+        if rows:
+            value = self.A[:rows] @ qd
+            lower, upper = self.lower[n : n + rows], self.upper[n : n + rows]
+            missed = (value < lower) | (value > upper)
+            np.minimum(lower, value, out=lower)
+            np.maximum(upper, value, out=upper)
+            # An exact equality that qd misses becomes the narrow band between the two values.
+            self.sense[n : n + rows][missed] = 0
+
+
+def _soft_weights(model: daqp.Model, n_hard: int, weight, n_soft: int) -> None:
+    """Give the last ``n_soft`` constraints the Eq. (10) slack weight: daqp adds
+    ``s^2 / (2 rho)`` for a violation ``s`` in the problem's own scale, so ``rho = 1 / (2 W)``."""
+    rho = np.zeros(n_hard + n_soft)
+    rho[n_hard:] = 0.5 / weight
+    model.soft_weights(rho_l=rho, rho_u=rho)
+
+
+class _DaqpLevel:
+    """Persistent daqp model for one level position of the cascade, variables ``qd`` alone.
+
+    The level's equality rows enter the cost: their slack is exactly ``b - A qd``, so
+    ``H = damping I + 2 A_e^T W A_e`` and ``f = -2 A_e^T W b_e``; this costs nothing per row in
+    the active-set iterations. Its inequality rows are daqp soft constraints (``_soft_weights``),
+    the slack term of Eq. (10) without slack variables. The rows fixed above are hard.
+    """
+
+    def __init__(self, n: int, n_fixed: int, n_soft: int, damping: float, settings: dict):
+        self.shape = (n_fixed, n_soft)
+        self.H = damping * np.eye(n)
+        self.f = np.zeros(n)
+        self._damping_I = damping * np.eye(n)
+        self._folded = False
+        self._settings = settings
+        self._model: daqp.Model | None = None
+        # Passing sense drops daqp's warm start, so it is passed only when it changed.
+        self._sense_bytes = b""
+        self._weight_key: object = None
+        self.setups = 0
+
+    def set_cost(self, A, b, weight, eq) -> bool:
+        """Fold the equality rows (``eq`` mask, or None for all of them) into H and f; return
+        whether H changed. ``A`` is None for a level without equality rows."""
+        if A is None:
+            changed = self._folded
+            if changed:
+                self.H[...] = self._damping_I
+                self.f[...] = 0.0
+                self._folded = False
+            return changed
+        if eq is not None:
+            A, b = A[eq], b[eq]
+            weight = weight if isinstance(weight, float) else weight[eq]
+        # With G = -2 W A: H = damping I - A^T G and f = b^T G.
+        G = (-2.0 * weight) * A if isinstance(weight, float) else (-2.0 * weight)[:, None] * A
+        np.dot(A.T, G, out=self.H)  # np.dot: less call overhead than matmul on small arrays
+        np.subtract(self._damping_I, self.H, out=self.H)
+        np.dot(b, G, out=self.f)
+        self._folded = True
+        return True
+
+    def solve(self, H_changed: bool, stack: _Stack, weight, qd_above: np.ndarray):
+        """Solve over the stack's fixed rows and the soft rows right after them.
+
+        ``weight`` is ``Q_w`` of the soft rows; ``qd_above`` the solution of the level above,
+        which satisfies the fixed rows up to the solver's tolerance. Returns ``(qd, error)``.
+        """
+        n = self.H.shape[0]
+        n_fixed, n_soft = self.shape
+        rows = n_fixed + n_soft
+        A, sense = stack.A[:rows], stack.sense[: n + rows]
+        lower, upper = stack.lower[: n + rows], stack.upper[: n + rows]
+        if self._model is not None:
+            sense_bytes = sense.tobytes()
+            flag = self._model.update(
+                H=self.H if H_changed else None,
+                f=self.f,
+                # daqp cannot update an empty A; a model without rows keeps its empty one.
+                A=A if rows else None,
+                bupper=upper,
+                blower=lower,
+                sense=sense if sense_bytes != self._sense_bytes else None,
+            )
+            self._sense_bytes = sense_bytes
+            if flag >= 0:
+                self._set_soft_weights(weight)
+                x, _, exitflag, _ = self._model.solve()
+                if exitflag >= 1:
+                    return x, ""
+        # No model yet, or a failed warm solve. daqp measures its primal tolerance in its own
+        # scaled units, so qd_above may miss a fixed row by a few 1e-7 in row units and leave the
+        # rows (just) infeasible: widen them to contain it before setting up from scratch.
+        self._model = None
+        stack.contain(qd_above)
+        self.setups += 1
+        model = daqp.Model()
+        model.settings = self._settings
+        flag, _ = model.setup(self.H, self.f, A, upper, lower, sense)
+        if flag < 0:
+            return None, f"daqp setup failed (exit flag {flag})"
+        self._model, self._weight_key = model, None
+        self._set_soft_weights(weight)
+        x, _, exitflag, _ = model.solve()
+        if exitflag < 1:
+            self._model = None
+            return None, f"daqp exit flag {exitflag}"
+        self._sense_bytes = sense.tobytes()
+        return x, ""
+
+    def _set_soft_weights(self, weight) -> None:
+        if not self.shape[1]:
+            return
+        key = weight if isinstance(weight, float) else weight.tobytes()
+        if key != self._weight_key:
+            _soft_weights(self._model, self.H.shape[0] + self.shape[0], weight, self.shape[1])
+            self._weight_key = key
+
+
+class _DaqpBackend:
+    """daqp with one persistent model per level position, and fallbacks for its breakdowns.
+
+    On degenerate stacks (more active fixed rows than joints) daqp sometimes reports a feasible
+    level infeasible. Each formulation below breaks down on different cases, so a failed level
+    is retried with the next: equalities folded into the cost (persistent, warm-started), then
+    cold; every row soft; explicit slack variables ``x = [qd; w]``; finally Clarabel.
+    """
+
+    def __init__(self, n: int, damping: float, tolerance: float) -> None:
+        self._n = n
+        self._damping = damping
+        # The primal tolerance stays below the fixed-row relaxation, so that a level's solution
+        # lies inside the relaxed rows handed to the next level. refactor_tol below daqp's 1e-9
+        # default sent fewer degenerate levels down the fallback chain.
+        self._settings = {"primal_tol": 0.1 * tolerance, "iter_limit": 2000, "refactor_tol": 1e-12}
+        self._levels: list[_DaqpLevel | None] = []
+        # Built up front: importing pydrake takes ~1 s, far too long for a control tick.
+        self._last_resort = _ClarabelBackend(n, damping)
+        self.fallbacks = 0
+
+    @property
+    def setups(self) -> int:
+        return sum(ws.setups for ws in self._levels if ws is not None)
+
+    def solve_level(self, i, stack, level, lower, upper, n_eq, qd_above):
+        n, n_fixed, m = self._n, stack.rows, level.A.shape[0]
+        if level.box_unique and not n_fixed:
+            return self._solve_box(stack, level, lower, upper), ""
+        n_soft = m - n_eq
+        if i >= len(self._levels):
+            self._levels.extend([None] * (i + 1 - len(self._levels)))
+        ws = self._levels[i]
+        if ws is None or ws.shape != (n_fixed, n_soft):
+            ws = self._levels[i] = _DaqpLevel(n, n_fixed, n_soft, self._damping, self._settings)
+        weight = level.slack_weight
+        if n_soft == m:
+            H_changed = ws.set_cost(None, None, weight, None)
+            self._write_soft(stack, level.A, lower, upper)
+            stack.scratch_A = level.A
+        elif n_soft == 0:
+            H_changed = ws.set_cost(level.A, lower, weight, None)
+        else:
+            eq = lower == upper
+            H_changed = ws.set_cost(level.A, lower, weight, eq)
+            self._write_soft(stack, level.A[~eq], lower[~eq], upper[~eq])
+            weight = weight if isinstance(weight, float) else weight[~eq]
+        x, error = ws.solve(H_changed, stack, weight, qd_above)
+        if x is not None:
+            return x, ""
+        self.fallbacks += 1
+        x, error_soft = self._solve_all_soft(stack, level, lower, upper)
+        if x is not None:
+            return x, f"{error}; solved with every row soft"
+        x, error_slack = self._solve_with_slack_variables(stack, level, lower, upper)
+        if x is not None:
+            return x, f"{error}; {error_soft}; solved with slack variables"
+        # Rare (module docstring); an interior-point solve of the same QP costs milliseconds
+        # but does not break down on degenerate stacks.
+        x, error_clarabel = self._last_resort.solve_level(i, stack, level, lower, upper, n_eq,
+                                                          qd_above)
+        if x is not None:
+            return x, f"{error}; {error_soft}; {error_slack}; solved by Clarabel"
+        return None, f"{error}; {error_soft}; {error_slack}; {error_clarabel}"
+
+    def _write_soft(self, stack: _Stack, A, lower, upper) -> None:
+        """Put soft rows into the stack's scratch space, right after the fixed rows."""
+        n, first, m = self._n, stack.rows, A.shape[0]
+        stack.A[first : first + m] = A
+        stack.lower[n + first : n + first + m] = lower
+        stack.upper[n + first : n + first + m] = upper
+        stack.sense[n + first : n + first + m] = _SOFT
+
+    def _solve_all_soft(self, stack: _Stack, level: Level, lower, upper):
+        """Every row soft, equalities included: H = damping I stays perfectly conditioned."""
+        n, n_fixed, m = self._n, stack.rows, level.A.shape[0]
+        self._write_soft(stack, level.A, lower, upper)
+        rows = n_fixed + m
+        model = daqp.Model()
+        model.settings = self._settings
+        flag, _ = model.setup(self._damping * np.eye(n), np.zeros(n), stack.A[:rows],
+                              stack.upper[: n + rows], stack.lower[: n + rows],
+                              stack.sense[: n + rows])
+        if flag < 0:
+            return None, f"every row soft: daqp setup failed (exit flag {flag})"
+        _soft_weights(model, n + n_fixed, level.slack_weight, m)
+        x, _, exitflag, _ = model.solve()
+        if exitflag < 1:
+            return None, f"every row soft: daqp exit flag {exitflag}"
+        return x, ""
+
+    def _solve_with_slack_variables(self, stack: _Stack, level: Level, lower, upper):
+        """Eq. (10) as written, with slack variables ``x = [qd; w]``."""
+        n, n_fixed, m = self._n, stack.rows, level.A.shape[0]
+        rows = n_fixed + m
+        H = np.zeros((n + m, n + m))
+        np.fill_diagonal(H, np.concatenate([np.full(n, self._damping),
+                                            2.0 * np.broadcast_to(level.slack_weight, (m,))]))
+        A = np.zeros((rows, n + m))
+        A[:n_fixed, :n] = stack.A[:n_fixed]
+        A[n_fixed:, :n] = level.A
+        A[n_fixed:, n:] = np.eye(m)
+        lower = np.concatenate([stack.lower[: n + n_fixed], lower])
+        upper = np.concatenate([stack.upper[: n + n_fixed], upper])
+        sense = np.concatenate([stack.sense[: n + n_fixed], np.zeros(m, dtype=np.intc)])
+        x, _, exitflag, _ = daqp.solve(H, np.zeros(n + m), A, upper, lower, sense,
+                                       **self._settings)
+        if exitflag < 1:
+            return None, f"slack variables: daqp exit flag {exitflag}"
+        return x[:n], ""
+
+    def _solve_box(self, stack: _Stack, level: Level, lower, upper) -> np.ndarray:
+        """Closed form of a box level without repeated joints under simple bounds only.
+
+        The QP then separates per joint: ``min damping/2 x^2 + w dist(x, [l, u])^2`` over
+        ``L <= x <= U``. Its unconstrained minimiser is ``c * 2w / (damping + 2w)`` with ``c`` the
+        point of ``[l, u]`` nearest zero, and in 1-D the bounded minimiser is that value clipped.
+        """
+        n = self._n
+        L, U = stack.lower[:n], stack.upper[:n]
+        weight = level.slack_weight
+        target = np.maximum(lower, np.minimum(0.0, upper))
+        target *= 2.0 * weight / (self._damping + 2.0 * weight)
+        if level.box_identity:
+            np.minimum(target, U, out=target)
+            return np.maximum(target, L, out=target)
+        # Joints without a row minimise damping/2 x^2 alone: the point of [L, U] nearest zero.
+        qd = np.maximum(L, np.minimum(0.0, U))
+        index = level.box_index
+        qd[index] = np.maximum(L[index], np.minimum(target, U[index]))
+        return qd
+
+
+class _ClarabelBackend:
+    """Eq. (10) literally, one slack variable per row, via Drake MathematicalProgram + Clarabel."""
+
+    setups = 0
+    fallbacks = 0
+
+    def __init__(self, n: int, damping: float) -> None:
+        # Imported here so that merely importing this module does not load pydrake.
+        from pydrake.solvers import ClarabelSolver, MathematicalProgram
+
+        self._n = n
+        self._damping = damping
+        self._program = MathematicalProgram
+        self._solver = ClarabelSolver()
+
+    def solve_level(self, i, stack, level, lower, upper, n_eq, qd_above):
+        try:
+            prog, qd = self._program_for(stack, level, lower, upper)
+            result = self._solver.Solve(prog)
+        except RuntimeError as error:  # Drake's errors on bad data, e.g. a NaN smuggled into A
+            return None, f"Clarabel raised: {error}"
+        if not result.is_success():
+            return None, f"Clarabel: {result.get_solution_result()}"
+        return result.GetSolution(qd), ""
+
+    def _program_for(self, stack: _Stack, level: Level, lower, upper):
+        n, m, rows = self._n, level.A.shape[0], stack.rows
+        prog = self._program()
+        qd = prog.NewContinuousVariables(n, "qd")
+        w = prog.NewContinuousVariables(m, "w")
+        weight = np.broadcast_to(level.slack_weight, (m,))
+        hessian = np.diag(np.concatenate([np.full(n, self._damping), 2.0 * weight]))
+        qd_w = np.concatenate([qd, w])
+        prog.AddQuadraticCost(hessian, np.zeros(n + m), qd_w, is_convex=True)
+        prog.AddBoundingBoxConstraint(stack.lower[:n], stack.upper[:n], qd)
+        A, fixed_lower = stack.A[:rows], stack.lower[n : n + rows]
+        fixed_upper = stack.upper[n : n + rows]
+        exact = stack.sense[n : n + rows] == _EQUALITY
+        if exact.any():
+            prog.AddLinearEqualityConstraint(A[exact], fixed_lower[exact], qd)
+        if not exact.all():
+            prog.AddLinearConstraint(A[~exact], fixed_lower[~exact], fixed_upper[~exact], qd)
+        prog.AddLinearConstraint(np.hstack([level.A, np.eye(m)]), lower, upper, qd_w)
+        return prog, qd
+
+
+_NO_ROWS = np.empty(0, dtype=np.intp)
+_NO_ROWS.setflags(write=False)
+
+
+class HierarchicalQP:
+    """Strict-priority cascade of Eq. (10) over ``n`` joint velocities.
+
+    Parameters:
+        n: number of decision variables (joint velocities).
+        damping: ``Q_i = damping * I``. With ``Q_w = I`` every level is damped least squares with
+            ``lambda^2 = damping / 2``: a met equality task keeps a residual of about
+            ``damping / (2 sigma_min^2)`` relative. The default 1e-6 keeps each level's violation
+            within 1e-4 (relative) of the exact lexicographic optimum in the tests (worst seen
+            8e-5; 1e-5 gives 8e-4); smaller values send more degenerate levels down the fallback
+            chain.
+        tolerance: relaxation of the fixed rows handed to the levels below, in row units; a
+            lower level may spend up to this much of a higher level's rows.
+        backend: ``"daqp"`` (fast, persistent; default) or ``"drake_clarabel"`` (cross-check).
+        slack_tolerance: a level counts as met when ``||w_i*||_2 <= slack_tolerance``; it must sit
+            above the residual the damping leaves on a feasible level (about
+            ``damping |b| / (2 sigma_min^2)`` for an equality task ``J qd = b``).
+        crossed_bounds: ``"nearest_zero"`` or ``"midpoint"``: how rows with ``lower > upper`` are
+            clamped (module docstring).
+
+    Keep one instance per controller and call :meth:`solve` every tick: the daqp backend keeps
+    one model per level position, updates it in place and warm-starts it from the previous
+    tick's active set. Constructing it loads pydrake (~1 s, once) for the Clarabel fallback.
+    Not thread-safe.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        damping: float = 1e-6,
+        tolerance: float = 1e-6,
+        backend: Literal["daqp", "drake_clarabel"] = "daqp",
+        *,
+        slack_tolerance: float = 1e-5,
+        crossed_bounds: Literal["nearest_zero", "midpoint"] = "nearest_zero",
+    ) -> None:
+        if n <= 0:
+            raise ValueError(f"n must be positive, got {n}")
+        if not damping > 0:
+            raise ValueError(f"damping must be positive (daqp needs H > 0), got {damping}")
+        if not (tolerance > 0 and slack_tolerance > 0):
+            raise ValueError("tolerance and slack_tolerance must be positive")
+        if crossed_bounds not in ("nearest_zero", "midpoint"):
+            raise ValueError(
+                f"crossed_bounds must be 'nearest_zero' or 'midpoint', got {crossed_bounds!r}"
+            )
+        self.n = n
+        self.damping = float(damping)
+        self.tolerance = float(tolerance)
+        self.slack_tolerance = float(slack_tolerance)
+        self.crossed_bounds = crossed_bounds
+        self.backend = backend
+        if backend == "daqp":
+            self._backend = _DaqpBackend(n, self.damping, self.tolerance)
+        elif backend == "drake_clarabel":
+            self._backend = _ClarabelBackend(n, self.damping)
+        else:
+            raise ValueError(f"backend must be 'daqp' or 'drake_clarabel', got {backend!r}")
+        self._stack = _Stack(n, 0)
+
+    @property
+    def solver_setups(self) -> int:
+        """daqp model setups so far: first use of a level position, a change of its row counts,
+        and each cold restart after a failed warm solve (0 for the Clarabel backend)."""
+        return self._backend.setups
+
+    @property
+    def solver_fallbacks(self) -> int:
+        """Level solves that needed a fallback formulation (0 for the Clarabel backend)."""
+        return self._backend.fallbacks
+
+    def solve(self, levels: Sequence[Level]) -> HQPSolution:
+        """Solve the cascade, highest priority first; raises ValueError if a level's n differs."""
+        n = self.n
+        capacity = 0
+        for level in levels:
+            if level.A.shape[1] != n:
+                raise ValueError(f"level {level.name!r}: A has {level.n} columns, expected {n}")
+            capacity += level.A.shape[0]
+        stack = self._stack
+        if stack.capacity < capacity:
+            stack = self._stack = _Stack(n, capacity)
+        stack.lower[:n] = -np.inf
+        stack.upper[:n] = np.inf
+        stack.rows = 0
+        stack.scratch_A = None
+        slack_tolerance_sq = self.slack_tolerance**2
+        last = len(levels) - 1
+        qd = np.zeros(n)
+        slacks, violations, statuses, times, clamped_rows, notes = [], [], [], [], [], []
+        for i, level in enumerate(levels):
+            start = time.perf_counter()
+            m = level.A.shape[0]
+            if level.has_crossed_bounds:
+                lower, upper, clamped, n_eq = self._clamp(level)
+            else:
+                lower, upper, clamped, n_eq = level.lower, level.upper, _NO_ROWS, level.n_equalities
+            clamped_rows.append(clamped)
+            if m:
+                x, note = self._backend.solve_level(i, stack, level, lower, upper, n_eq, qd)
+                if x is None:
+                    times.append(time.perf_counter() - start)
+                    return self._failure(levels, i, statuses, times, note)
+                if note:
+                    notes.append(f"level {i} ({level.name!r}): {note}")
+                qd = x
+            Aq = qd if level.box_identity else level.A @ qd
+            if n_eq == m:
+                w = lower - Aq
+            else:
+                w = np.maximum(Aq, lower)
+                np.minimum(w, upper, out=w)
+                w -= Aq
+            # A NaN or inf in qd reaches every entry of A qd (0 * inf is NaN), hence w @ w.
+            w_sq = float(w @ w)
+            if not math.isfinite(w_sq) or (not m and not math.isfinite(qd @ qd)):
+                times.append(time.perf_counter() - start)
+                return self._failure(levels, i, statuses, times, "non-finite result")
+            met = w_sq <= slack_tolerance_sq
+            statuses.append(LevelStatus.MET if met else LevelStatus.RELAXED)
+            slacks.append(w)
+            violations.append(math.sqrt(w_sq))
+            if i < last and m:
+                self._fix(stack, level, lower, upper, w, Aq, met, n_eq)
+            times.append(time.perf_counter() - start)
+
+        if any(rows.size for rows in clamped_rows):
+            status = HQPStatus.CLAMPED_BOUNDS
+        elif LevelStatus.RELAXED in statuses:
+            status = HQPStatus.RELAXED
+        else:
+            status = HQPStatus.OPTIMAL
+        return HQPSolution(
+            qdot=qd,
+            slacks=slacks,
+            violations=violations,
+            status=status,
+            level_status=statuses,
+            level_names=[level.name for level in levels],
+            level_times_s=times,
+            clamped_rows=clamped_rows,
+            message="; ".join(notes),
+        )
+
+    def _clamp(self, level: Level) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        lower, upper = level.lower.copy(), level.upper.copy()
+        crossed = lower > upper
+        lo, up = lower[crossed], upper[crossed]
+        if self.crossed_bounds == "midpoint":
+            value = 0.5 * (lo + up)
+        else:
+            value = np.clip(0.0, up, lo)  # the crossed interval is [upper, lower]
+        lower[crossed] = value
+        upper[crossed] = value
+        return lower, upper, np.flatnonzero(crossed), int(np.count_nonzero(lower == upper))
+
+    def _fix(self, stack: _Stack, level: Level, lower, upper, w, Aq, met: bool, n_eq: int):
+        """Append a solved level to the stack as ``lower - w* <= A qd <= upper - w*``, with the
+        relaxation of the module docstring."""
+        n, tol = self.n, self.tolerance
+        if level.box_index is not None:
+            lo = lower - w
+            lo -= tol
+            up = upper - w
+            up += tol
+            if level.box_identity:
+                np.maximum(stack.lower[:n], lo, out=stack.lower[:n])
+                np.minimum(stack.upper[:n], up, out=stack.upper[:n])
+            else:  # ufunc.at, because a joint may repeat
+                np.maximum.at(stack.lower, level.box_index, lo)
+                np.minimum.at(stack.upper, level.box_index, up)
+            return
+        m, first = level.A.shape[0], stack.rows
+        rows = slice(n + first, n + first + m)
+        if stack.scratch_A is not level.A:
+            stack.A[first : first + m] = level.A
+        lo, up, sense = stack.lower[rows], stack.upper[rows], stack.sense[rows]
+        if n_eq == m:
+            # For an equality row lower - w* is A qd* itself.
+            if met:
+                lo[:] = Aq
+                up[:] = Aq
+                sense[:] = _EQUALITY
+            else:
+                np.subtract(Aq, tol, out=lo)
+                np.add(Aq, tol, out=up)
+                sense[:] = 0
+        else:
+            np.subtract(lower, w, out=lo)
+            np.subtract(upper, w, out=up)
+            lo -= tol
+            up += tol
+            if met and n_eq:
+                eq = lower == upper
+                lo[eq] = Aq[eq]
+                up[eq] = Aq[eq]
+                sense[:] = np.where(eq, _EQUALITY, 0)
+            else:
+                sense[:] = 0
+        stack.rows = first + m
+        stack.scratch_A = None
+
+    def _failure(self, levels, failed: int, statuses, times, message: str) -> HQPSolution:
+        slacks, clamped_rows = [], []
+        for level in levels:
+            if level.has_crossed_bounds:
+                lower, upper, clamped, _ = self._clamp(level)
+            else:
+                lower, upper, clamped = level.lower, level.upper, _NO_ROWS
+            # The slack of the zero command is clip(0, lower, upper); NaN data reads as 0.
+            slacks.append(np.nan_to_num(np.clip(0.0, lower, upper), nan=0.0))
+            clamped_rows.append(clamped)
+        unsolved = len(levels) - failed - 1
+        return HQPSolution(
+            qdot=np.zeros(self.n),
+            slacks=slacks,
+            violations=[math.sqrt(w @ w) for w in slacks],
+            status=HQPStatus.SOLVER_FAILURE,
+            level_status=statuses + [LevelStatus.FAILED] + [LevelStatus.NOT_SOLVED] * unsolved,
+            level_names=[level.name for level in levels],
+            level_times_s=times + [0.0] * unsolved,
+            clamped_rows=clamped_rows,
+            message=f"level {failed} ({levels[failed].name!r}): {message}",
+        )

@@ -1,0 +1,374 @@
+"""The task library of the low-level layer (Section 5.1): each task returns its QP rows.
+
+A task turns a :class:`~canopies_drake.kinematics.KinematicState` (and, for operational tasks,
+the references in :class:`TaskInputs`) into rows ``lower <= A q̇ <= upper`` over the 18
+commanded velocities. Tasks know nothing of solvers; the cascade only stacks rows.
+
+Conventions, derived from each task's stated intent (the paper's printed signs differ in places):
+
+* CBF rows. A safety task keeps h(q) >= 0 with ḣ >= −φ h (Eq. 6 with α(h) = h). For a task
+  value σ with Jacobian J = ∂σ/∂q and a minimum σ_min, h = σ − σ_min and the row is
+  J q̇ >= −φ (σ − σ_min); for a maximum, h = σ_max − σ and −J q̇ >= −φ (σ_max − σ).
+  The paper's self-collision CBF h = σ_min − σ and Jacobians −n̂ᵀJ are sign slips: with
+  those, the robot would be pushed *into* collision. In discrete time (period T) the row keeps
+  h >= 0 exactly for linear σ when φ T <= 1 and approximately otherwise.
+* Distances: virtual wall σ = n̂ᵀ(p_j − p¹), J = n̂ᵀ J_p (Eq. 16, sign fixed); point–point
+  σ = ‖p_j − p_l‖, J = n̂ᵀ (J_j − J_l) with n̂ = (p_j − p_l)/σ (Eq. 19, sign fixed); point–segment
+  and point–box use the closest point of the segment or box surface as p_l, whose Jacobian is
+  that of the obstacle point coinciding with it (exact for the distance's gradient).
+* Admittance (Eqs. 23–29). h_ext is the wrench applied *to* the tool by the environment or the
+  operator, [f; τ] in W at the TCP (the compensated F/T reading, see
+  :mod:`canopies_drake.station.wrist_ft`). The desired behaviour is that of a mass–spring–damper
+  pushed by h_ext: K_m (a − a_d) + K_d (v − v_d) + K_p (x − x_d) = h_ext, i.e. K_m ã + K_d ṽ +
+  K_p ρ̃ = −h_ext with the paper's error signs (ã = a_d − a, ...). With a ≈ (v − v_prev)/T:
+  (K_m/T + K_d) J q̇ = K_m a_d + (K_m/T) v_prev + K_d v_d + K_p ρ̃ + h_ext. The paper's γ and
+  right-hand side −γ − h have slipped signs: with them a push would move the tool *against*
+  the push. ρ̃ is [p_d − p; vec(o_d ∗ o⁻¹)] with the quaternion product's scalar part >= 0.
+* Hand-guiding (Eq. 30) is the admittance with K_p = 0, a_d = v_d = 0:
+  (K_m/T + K_d) J q̇ = (K_m/T) v_prev + h_ext.
+* Joint limits (Eqs. 12–15) merge into one box row per joint:
+  max(q̇_min, −φ (q − q_min)) <= q̇ <= min(q̇_max, φ (q_max − q)); when a joint is so far past
+  a limit that the CBF asks for more than the velocity limit, both bounds become that limit
+  (the fastest admissible recovery), so the row never crosses.
+* Posture (Eqs. 31–32): q̇ = q̇_d + K_jc (q_d − q) on the torso and arm joints (16 columns).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from canopies_drake.joint_order import NUM_COMMANDED, SIDES
+from canopies_drake.kinematics import KinematicState
+
+#: Measured-layout index of each commanded velocity's joint (base v has none: −1).
+COMMAND_TO_MEASURED = np.array([-1, 2] + list(range(3, 19)))
+
+
+@dataclass
+class Rows:
+    """QP rows ``lower <= A q̇ <= upper`` of one task, with its CBF values when it has any."""
+
+    A: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    h: np.ndarray | None = None  # CBF values (m or rad), one per row
+    h_min: np.ndarray | None = None  # the distance each h is measured above (its threshold)
+
+
+@dataclass
+class EndEffectorReference:
+    """Desired pose, velocity [v; ω] and acceleration [a; α] of one end effector, in W."""
+
+    p: np.ndarray
+    quaternion_wxyz: np.ndarray
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    acceleration: np.ndarray = field(default_factory=lambda: np.zeros(6))
+
+
+@dataclass
+class TaskInputs:
+    """Per-tick inputs of the operational and optimisation tasks.
+
+    ``wrench_W`` is h_ext per side, [f; τ] (N, N·m) applied to the tool, in W, at the TCP;
+    ``ee_velocity_previous`` is v(t − T) per side, [v; ω] in W (the previous tick's commanded
+    end-effector velocity); ``posture`` and ``posture_rate`` are q_d and q̇_d of the 16 torso
+    and arm joints.
+    """
+
+    references: dict[str, EndEffectorReference] = field(default_factory=dict)
+    wrench_W: dict[str, np.ndarray] = field(default_factory=dict)
+    ee_velocity_previous: dict[str, np.ndarray] = field(default_factory=dict)
+    posture: np.ndarray | None = None
+    posture_rate: np.ndarray | None = None
+
+
+# Quaternion helpers on Python floats: for 4-vectors that is several times faster than numpy.
+def quaternion_multiply(a, b) -> tuple[float, float, float, float]:
+    """Hamilton product a ∗ b of quaternions [w, x, y, z]."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
+
+
+def rotation_to_quaternion(R) -> np.ndarray:
+    """[w, x, y, z] of rotation matrix R, with w >= 0 (Shepperd's method)."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R).tolist()
+    t = r00 + r11 + r22
+    if t > 0:
+        s = 2.0 * math.sqrt(1.0 + t)
+        q = (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
+    elif r00 >= r11 and r00 >= r22:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        q = ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
+    elif r11 >= r22:
+        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+        q = ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+        q = ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
+    return np.array(q) if q[0] >= 0 else -np.array(q)
+
+
+def orientation_error(q_desired, R_actual) -> np.ndarray:
+    """vec(o_d ∗ o⁻¹) (Eq. 24), the short way round: ≈ (θ/2)·axis in W for small errors."""
+    w, x, y, z = rotation_to_quaternion(R_actual).tolist()
+    e = quaternion_multiply(np.asarray(q_desired, float).tolist(), (w, -x, -y, -z))
+    return np.array(e[1:]) if e[0] >= 0 else -np.array(e[1:])
+
+
+class Task:
+    """A task: ``rows(state, inputs)`` returns its :class:`Rows`; ``name`` labels diagnostics."""
+
+    name = "task"
+
+    def rows(self, state: KinematicState, inputs: TaskInputs) -> Rows:
+        raise NotImplementedError
+
+
+class JointLimits(Task):
+    """Joint position limits as CBFs (Eqs. 12–14) merged with velocity limits (Eq. 15).
+
+    ``position_lower/upper`` are in the measured layout's units per commanded joint (the base v
+    entry is ignored: the base has no position limit along its heading); ``velocity_lower/
+    upper`` are the 18 command limits.
+    """
+
+    name = "joint_limits"
+
+    def __init__(self, position_lower, position_upper, velocity_lower, velocity_upper, gain):
+        self.q_lo = np.asarray(position_lower, float)
+        self.q_hi = np.asarray(position_upper, float)
+        self.v_lo = np.asarray(velocity_lower, float)
+        self.v_hi = np.asarray(velocity_upper, float)
+        self.gain = gain
+        self._has_position = COMMAND_TO_MEASURED >= 0
+        if not (
+            np.all(self.q_lo <= self.q_hi) and np.all(self.v_lo <= 0) and np.all(self.v_hi >= 0)
+        ):
+            raise ValueError("joint limits: expected lower <= upper and velocity limits around 0")
+        self._A = np.eye(NUM_COMMANDED)
+
+    def rows(self, state, inputs):
+        q = np.where(self._has_position, state.q[np.maximum(COMMAND_TO_MEASURED, 0)], 0.0)
+        h_lo = np.where(self._has_position, q - self.q_lo, np.inf)
+        h_hi = np.where(self._has_position, self.q_hi - q, np.inf)
+        lower = np.maximum(self.v_lo, -self.gain * h_lo)
+        upper = np.minimum(self.v_hi, self.gain * h_hi)
+        # Past a limit by more than the velocity limit allows to undo in one CBF step:
+        # recover at the velocity limit.
+        lower = np.minimum(lower, self.v_hi)
+        upper = np.maximum(upper, self.v_lo)
+        h = np.minimum(h_lo, h_hi)
+        return Rows(self._A, lower, np.maximum(upper, lower), h, np.zeros(NUM_COMMANDED))
+
+
+class VirtualWalls(Task):
+    """Virtual walls (Eqs. 16–18): each listed point stays ``min_distance`` on the normal side
+    of a plane fixed in a robot frame (e.g. over the base), so the base's own motion does not
+    count. ``walls`` is a list of (frame name, three plane points in that frame, point names)."""
+
+    name = "virtual_walls"
+
+    def __init__(self, walls, point_names, min_distance: float, gain: float):
+        self.gain, self.min_distance = gain, min_distance
+        self._walls = []
+        for frame, plane, names in walls:
+            p1, p2, p3 = (np.asarray(p, float) for p in plane)
+            n = np.cross(p2 - p1, p3 - p1)
+            self._walls.append(
+                (frame, n / np.linalg.norm(n), p1, np.array([point_names.index(x) for x in names]))
+            )
+
+    def rows(self, state, inputs):
+        A, sigma = [], []
+        for frame, n_F, p1_F, idx in self._walls:
+            F = state.frames[frame]
+            n_W = F.R_W @ n_F
+            p = state.p_W[idx]
+            sigma.append((p - F.p_W) @ n_W - p1_F @ n_F)
+            # The plane moves with F: σ̇ = n·ṗ − n·v_F − ((p − p_F) × n)·ω_F, and
+            # (r × n)·ω = r·(n × ω), so the frame's part is n·J_v + r·([n]× J_ω).
+            J_frame = n_W @ F.J_W[:3] + (p - F.p_W) @ (_skew(n_W) @ F.J_W[3:])
+            A.append(n_W @ state.J_W[idx] - J_frame)
+        A = A[0] if len(A) == 1 else np.vstack(A)
+        h = (sigma[0] if len(sigma) == 1 else np.concatenate(sigma)) - self.min_distance
+        return Rows(A, -self.gain * h, self._inf(len(h)), h, self._mins(len(h)))
+
+    def _inf(self, m):
+        return np.full(m, np.inf)
+
+    def _mins(self, m):
+        return np.full(m, self.min_distance)
+
+
+def _skew(r: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+
+
+class SelfCollisions(Task):
+    """Self-collision avoidance (Eqs. 19–21): each listed point keeps its pair's minimum
+    distance from an obstacle point, segment (closest point: capsules, cylinders) or box
+    surface. ``obstacles`` are :class:`~canopies_drake.scenarios.ObstacleConfig`; ``pairs`` is
+    a list of (obstacle name, point names, minimum distance). All rows are computed at once: a
+    point obstacle is a segment whose ends coincide."""
+
+    name = "self_collisions"
+
+    def __init__(self, obstacles, pairs, point_names, gain: float):
+        self.gain = gain
+        by_name = {o.name: o for o in obstacles}
+        seg_rows, box_rows = [], {}
+        for name, names, d_min in pairs:
+            o = by_name[name]
+            for point in names:
+                i = point_names.index(point)
+                if o.kind == "box":
+                    box_rows.setdefault(name, []).append((i, d_min))
+                else:
+                    a = point_names.index(o.points[0])
+                    b = point_names.index(o.points[-1])
+                    seg_rows.append((i, a, b, d_min))
+        seg = np.array(seg_rows, dtype=float).reshape(-1, 4)
+        i, a, b = seg[:, :3].astype(int).T
+        self._i, self._a, self._b = i, a, b
+        # One-hot rows: the distance Jacobian is n·(J_i − (1 − t) J_a − t J_b), assembled as one
+        # (m, 3 n_points) @ (3 n_points, 18) product.
+        n_points = len(point_names)
+        eye = np.eye(n_points)
+        self._Ci, self._Ca, self._Cb = eye[i], eye[a], eye[b]
+        self._boxes = [
+            (
+                by_name[n].frame,
+                np.asarray(by_name[n].size, float) / 2,
+                np.array([i for i, _ in rows]),
+                np.array([d for _, d in rows]),
+            )
+            for n, rows in box_rows.items()
+        ]
+        self._mins = np.concatenate([seg[:, 3]] + [d for *_, d in self._boxes])
+        self._inf = np.full(len(self._mins), np.inf)
+
+    def rows(self, state, inputs):
+        P, J = state.p_W, state.J_W
+        p, pa = P[self._i], P[self._a]
+        ab = P[self._b] - pa
+        t = ((p - pa) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-12)
+        np.clip(t, 0.0, 1.0, out=t)
+        diff = p - pa - t[:, None] * ab
+        dist = np.sqrt((diff * diff).sum(1))
+        n = diff / np.maximum(dist, 1e-9)[:, None]
+        C = self._Ci - self._Ca + t[:, None] * (self._Ca - self._Cb)
+        A = (C[:, :, None] * n[:, None, :]).reshape(len(t), 3 * len(P)) @ J.reshape(-1, J.shape[2])
+        if self._boxes:
+            A, dist = [A], [dist]
+            for frame, half, idx, _ in self._boxes:  # closest point of the box surface
+                F = state.frames[frame]
+                q = P[idx]
+                closest = F.p_W + np.clip((q - F.p_W) @ F.R_W, -half, half) @ F.R_W.T
+                # The box point at `closest` moves with F: J_v − [r]× J_ω.
+                Jc = F.J_W[None, :3] - _skew_batch(closest - F.p_W) @ F.J_W[3:]
+                d = q - closest
+                norm = np.sqrt((d * d).sum(1))
+                nb = d / np.maximum(norm, 1e-9)[:, None]
+                A.append((nb[:, None, :] @ (J[idx] - Jc))[:, 0])
+                dist.append(norm)
+            A, dist = np.vstack(A), np.concatenate(dist)
+        h = dist - self._mins
+        return Rows(A, -self.gain * h, self._inf, h, self._mins)
+
+
+def _skew_batch(r: np.ndarray) -> np.ndarray:
+    S = np.zeros((len(r), 3, 3))
+    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -r[:, 2], r[:, 1], -r[:, 0]
+    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = r[:, 2], -r[:, 1], r[:, 0]
+    return S
+
+
+class Admittance(Task):
+    """End-effector admittance (Eqs. 23–29, signs derived above): 6 equality rows per side.
+
+    ``gains`` maps each side to (K_m, K_d, K_p) as 6-vectors (diagonals, [translational x3,
+    rotational x3]); ``period`` is the control period T [s]; ``frames`` the end-effector frame
+    of each side. Hand-guiding is :class:`HandGuiding`.
+    """
+
+    name = "admittance"
+    track_reference = True
+
+    def __init__(self, sides, gains, period: float, frames=None):
+        self.sides = tuple(sides)
+        for s in self.sides:
+            if s not in SIDES:
+                raise ValueError(f"admittance: unknown side {s!r}, expected one of {SIDES}")
+        self.period = period
+        self.frames = frames or {s: f"{s}_tcp" for s in self.sides}
+        self.gains = {s: tuple(np.asarray(g, float) for g in gains[s]) for s in self.sides}
+
+    def set_gains(self, side: str, mass, damping, stiffness) -> None:
+        """Changes K_m, K_d, K_p of ``side`` (6-vectors), e.g. when the FSM switches mode."""
+        self.gains[side] = (
+            np.asarray(mass, float),
+            np.asarray(damping, float),
+            np.asarray(stiffness, float),
+        )
+
+    def rows(self, state, inputs):
+        A, b = [], []
+        T = self.period
+        for side in self.sides:
+            K_m, K_d, K_p = self.gains[side]
+            F = state.frames[self.frames[side]]
+            D = K_m / T + K_d
+            rhs = (K_m / T) * inputs.ee_velocity_previous.get(side, np.zeros(6))
+            rhs = rhs + inputs.wrench_W.get(side, np.zeros(6))
+            if self.track_reference:
+                ref = inputs.references[side]
+                rho = np.concatenate((ref.p - F.p_W, orientation_error(ref.quaternion_wxyz, F.R_W)))
+                rhs = rhs + K_m * ref.acceleration + K_d * ref.velocity + K_p * rho
+            A.append(D[:, None] * F.J_W)
+            b.append(rhs)
+        A, b = np.vstack(A), np.concatenate(b)
+        return Rows(A, b, b)
+
+
+class HandGuiding(Admittance):
+    """Hand-guiding (Eq. 30): the admittance with K_p = 0 and no reference motion, so the tool
+    moves only as the measured wrench pushes it."""
+
+    name = "hand_guiding"
+    track_reference = False
+
+
+class Posture(Task):
+    """Preferred joint configuration (Eqs. 31–32) on the 16 torso and arm joints.
+
+    The target comes from ``inputs.posture``/``posture_rate`` when given, else from the fixed
+    ``q_desired`` (16) with zero rate.
+    """
+
+    name = "posture"
+
+    def __init__(self, gain, q_desired):
+        self.gain = np.asarray(gain, float)
+        self.q_desired = np.asarray(q_desired, float)
+        if self.gain.shape != (16,) or self.q_desired.shape != (16,):
+            raise ValueError(
+                f"posture: expected 16 gains and 16 target positions, got {self.gain.shape} "
+                f"and {self.q_desired.shape}"
+            )
+        self._A = np.zeros((16, NUM_COMMANDED))
+        self._A[:, 2:] = np.eye(16)
+
+    def rows(self, state, inputs):
+        q_d = self.q_desired if inputs.posture is None else inputs.posture
+        rate = np.zeros(16) if inputs.posture_rate is None else inputs.posture_rate
+        b = rate + self.gain * (q_d - state.q[3:])
+        return Rows(self._A, b, b)

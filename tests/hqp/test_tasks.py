@@ -1,0 +1,153 @@
+"""Tasks on the robot model: Jacobians match finite differences of the task functions, signs
+make physical sense, and the CBFs keep h >= 0 while a lower level pushes against them."""
+
+import numpy as np
+import pytest
+
+from canopies_drake.hqp.hierarchy import build_hierarchy, load_hierarchy_config
+from canopies_drake.hqp.tasks import (
+    Admittance,
+    EndEffectorReference,
+    SelfCollisions,
+    TaskInputs,
+    orientation_error,
+    rotation_to_quaternion,
+)
+from canopies_drake.kinematics import RobotKinematics
+from canopies_drake.kinematics import integrate_command as advance
+from canopies_drake.scenarios import ObstacleConfig, load_controller_config, load_robot_config
+from canopies_drake.station.sim_station import home_positions
+
+DT = 1e-6
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot_config()
+
+
+@pytest.fixture(scope="module")
+def kin(robot):
+    return RobotKinematics(robot)
+
+
+def random_q(robot, rng):
+    q = home_positions(robot, (rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-3, 3)))
+    q[3:] += rng.uniform(-0.3, 0.3, 16)
+    return q
+
+
+def hierarchy(robot, kin, name="figure11_admittance_posture"):
+    return build_hierarchy(
+        load_hierarchy_config(name),
+        robot,
+        load_controller_config(),
+        kin.point_names,
+        home_positions(robot)[3:],
+    )
+
+
+def test_kinematics_jacobians_match_finite_differences(robot, kin):
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        q, u = random_q(robot, rng), rng.normal(size=18)
+        s0, s1 = kin.compute(q), kin.compute(advance(q, u, DT))
+        np.testing.assert_allclose((s1.p_W - s0.p_W) / DT, s0.J_W @ u, atol=1e-5)
+        for name, F in s0.frames.items():
+            dR = (s1.frames[name].R_W @ F.R_W.T - np.eye(3)) / DT
+            omega = np.array([dR[2, 1], dR[0, 2], dR[1, 0]])
+            np.testing.assert_allclose((s1.frames[name].p_W - F.p_W) / DT, F.J_W[:3] @ u, atol=1e-5)
+            np.testing.assert_allclose(omega, F.J_W[3:] @ u, atol=1e-5)
+
+
+def test_kinematics_match_drake_jacobians(robot, kin):
+    from pydrake.multibody.tree import JacobianWrtVariable
+
+    q = random_q(robot, np.random.default_rng(2))
+    s = kin.compute(q)
+    plant, context = kin.plant, kin._context
+    frame = plant.GetFrameByName("left_tcp")
+    J = plant.CalcJacobianSpatialVelocity(
+        context,
+        JacobianWrtVariable.kV,
+        frame,
+        np.zeros(3),
+        plant.world_frame(),
+        plant.world_frame(),
+    )
+    # Drake's plant v here: base x, y, yaw, torso yaw, lift, head 2, left arm 7, ...
+    left = J[:, 7:14]
+    np.testing.assert_allclose(s.frames["left_tcp"].J_W[3:, 4:11], left[:3], atol=1e-12)
+    np.testing.assert_allclose(s.frames["left_tcp"].J_W[:3, 4:11], left[3:], atol=1e-12)
+    assert not s.frames["left_tcp"].J_W[:, 11:].any()  # the right arm does not move the left tool
+
+
+@pytest.mark.parametrize("task_name", ["joint_limits", "virtual_walls", "self_collisions"])
+def test_cbf_rows_are_the_rate_of_h(robot, kin, task_name):
+    """A u = ḣ: the CBF row's Jacobian is the derivative of h, with the sign that keeps h >= 0."""
+    task = hierarchy(robot, kin).task(task_name)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q, u = random_q(robot, rng), rng.normal(size=18)
+        r0 = task.rows(kin.compute(q), TaskInputs())
+        r1 = task.rows(kin.compute(advance(q, u, DT)), TaskInputs())
+        finite = np.isfinite(r0.h)
+        rate = (r1.h[finite] - r0.h[finite]) / DT
+        if task_name == "joint_limits":  # h is the distance to the nearer limit: ±q̇
+            np.testing.assert_allclose(np.abs(rate), np.abs(u[finite]), atol=1e-5)
+        else:
+            np.testing.assert_allclose(rate, (r0.A @ u)[finite], atol=1e-5)
+            np.testing.assert_allclose(r0.lower, -task.gain * r0.h)
+
+
+def test_point_box_distance_and_jacobian(robot, kin):
+    """The point–box primitive: distance to the box surface and its rate."""
+    box = ObstacleConfig(name="torso_box", kind="box", frame="base_link", size=[0.3, 0.4, 0.5])
+    points = list(kin.point_names)
+    task = SelfCollisions([box], [("torso_box", ["left_tool", "right_elbow"], 0.1)], points, 5.0)
+    rng = np.random.default_rng(4)
+    q, u = random_q(robot, rng), rng.normal(size=18)
+    s0 = kin.compute(q)
+    r0 = task.rows(s0, TaskInputs())
+    F = s0.frames["base_link"]
+    for k, name in enumerate(["left_tool", "right_elbow"]):
+        local = F.R_W.T @ (s0.point(name).p_W - F.p_W)
+        outside = np.maximum(np.abs(local) - [0.15, 0.2, 0.25], 0.0)
+        assert r0.h[k] + 0.1 == pytest.approx(np.linalg.norm(outside))
+    r1 = task.rows(kin.compute(advance(q, u, DT)), TaskInputs())
+    np.testing.assert_allclose((r1.h - r0.h) / DT, r0.A @ u, atol=1e-5)
+
+
+def test_orientation_error_points_from_actual_to_desired():
+    R = np.eye(3)
+    angle = 0.2
+    q_d = np.array([np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2)])  # +0.2 rad about z
+    np.testing.assert_allclose(orientation_error(q_d, R), [0, 0, np.sin(angle / 2)], atol=1e-12)
+    # Quaternion sign does not matter: −q is the same orientation.
+    np.testing.assert_allclose(orientation_error(-q_d, R), [0, 0, np.sin(angle / 2)], atol=1e-12)
+
+
+def test_admittance_moves_the_tool_the_way_it_is_pushed(robot, kin):
+    """Zero reference error, a push f on the tool: the commanded tool velocity is along f."""
+    q = home_positions(robot)
+    s = kin.compute(q)
+    F = s.frames["right_tcp"]
+    ref = EndEffectorReference(F.p_W.copy(), rotation_to_quaternion(F.R_W))
+    for cls_name in ("admittance", "hand_guiding"):
+        task = hierarchy(
+            robot,
+            kin,
+            "figure8_hand_guiding" if cls_name == "hand_guiding" else "figure10_admittance",
+        ).task(cls_name)
+        push = np.array([0.0, 10.0, 0.0, 0.0, 0.0, 0.0])
+        rows = task.rows(
+            s, TaskInputs(references={"left": ref, "right": ref}, wrench_W={"right": push})
+        )
+        # Solve the equality rows alone (least squares) and look at the right tool's velocity.
+        qdot = np.linalg.lstsq(rows.A, rows.lower, rcond=None)[0]
+        v = F.J_W @ qdot
+        assert v[1] > 0 and abs(v[0]) < 1e-6 * abs(v[1]) + 1e-9
+        # One tick of the discretised admittance: (K_m/T + K_d) v = f.
+        K_m, K_d, _ = task.gains["right"]
+        assert v[1] == pytest.approx(10.0 / (K_m[1] / task.period + K_d[1]), rel=1e-6)
+    assert isinstance(task, Admittance)
