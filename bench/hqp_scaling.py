@@ -44,12 +44,15 @@ class PaperCascade:
         """This tick's rows: box bounds, walls, margins, admittance Jacobian and twist, posture."""
         cbf_lower = -CBF_GAIN * (self.q - self.q_lower)
         cbf_upper = CBF_GAIN * (self.q_upper - self.q)
-        return (np.maximum(cbf_lower, -VELOCITY_LIMIT), np.minimum(cbf_upper, VELOCITY_LIMIT),
-                self.normals + np.sin(0.3 * t) * self.normals_rate,
-                0.05 + 0.3 * (1 + np.sin(0.7 * t + self.phase)),
-                self.jacobian + np.sin(0.5 * t) * self.jacobian_rate,
-                0.5 * np.sin(t + np.arange(12)),
-                2.0 * (self.q_home - self.q))
+        return (
+            np.maximum(cbf_lower, -VELOCITY_LIMIT),
+            np.minimum(cbf_upper, VELOCITY_LIMIT),
+            self.normals + np.sin(0.3 * t) * self.normals_rate,
+            0.05 + 0.3 * (1 + np.sin(0.7 * t + self.phase)),
+            self.jacobian + np.sin(0.5 * t) * self.jacobian_rate,
+            0.5 * np.sin(t + np.arange(12)),
+            2.0 * (self.q_home - self.q),
+        )
 
     @staticmethod
     def levels(box_lower, box_upper, walls, margins, jacobian, twist, posture) -> list[Level]:
@@ -82,17 +85,30 @@ def paper_benchmark(ticks: int = 3000) -> None:
     # The first ticks set the daqp models up; the loop runs warm after that.
     build, solve = np.array(build[10:]) * 1e6, np.array(solve[10:]) * 1e6
     per_level = np.median(np.array(levels_s[10:]), axis=0) * 1e6
-    print(f"Paper-shaped cascade: {N} joints, rows 18 (36 merged) + 50 + 12 + 18, "
-          f"{ticks - 10} warm ticks")
-    print(f"  solve            median {np.median(solve):7.1f} us   p99 "
-          f"{np.percentile(solve, 99):7.1f} us")
-    print(f"  build + solve    median {np.median(build + solve):7.1f} us   p99 "
-          f"{np.percentile(build + solve, 99):7.1f} us   (Level construction included)")
-    print("  per level median " + ", ".join(
-        f"{name} {t:.1f}" for name, t in zip(["limits", "walls", "admittance", "posture"],
-                                             per_level, strict=True)) + " us")
-    print(f"  statuses {statuses}; daqp setups {solver.solver_setups}, "
-          f"fallback solves {solver.solver_fallbacks}")
+    print(
+        f"Paper-shaped cascade: {N} joints, rows 18 (36 merged) + 50 + 12 + 18, "
+        f"{ticks - 10} warm ticks"
+    )
+    print(
+        f"  solve            median {np.median(solve):7.1f} us   p99 "
+        f"{np.percentile(solve, 99):7.1f} us"
+    )
+    print(
+        f"  build + solve    median {np.median(build + solve):7.1f} us   p99 "
+        f"{np.percentile(build + solve, 99):7.1f} us   (Level construction included)"
+    )
+    print(
+        "  per level median "
+        + ", ".join(
+            f"{name} {t:.1f}"
+            for name, t in zip(["limits", "walls", "admittance", "posture"], per_level, strict=True)
+        )
+        + " us"
+    )
+    print(
+        f"  statuses {statuses}; daqp setups {solver.solver_setups}, "
+        f"fallback solves {solver.solver_fallbacks}"
+    )
 
 
 def scaling_case(total_rows: int, n_levels: int, ticks: int, seed: int = 1):
@@ -107,8 +123,14 @@ def scaling_case(total_rows: int, n_levels: int, ticks: int, seed: int = 1):
     times = []
     for tick in range(ticks):
         t = tick * TICK_S
-        levels = [Level.box(N, np.maximum(-CBF_GAIN * (q + 2), -VELOCITY_LIMIT),
-                            np.minimum(CBF_GAIN * (2 - q), VELOCITY_LIMIT), "limits")]
+        levels = [
+            Level.box(
+                N,
+                np.maximum(-CBF_GAIN * (q + 2), -VELOCITY_LIMIT),
+                np.minimum(CBF_GAIN * (2 - q), VELOCITY_LIMIT),
+                "limits",
+            )
+        ]
         for k, (A0, rate) in enumerate(zip(matrices, rates, strict=True)):
             A, m = A0 + np.sin(0.4 * t + k) * rate, A0.shape[0]
             if k % 2 == 0:
@@ -125,8 +147,10 @@ def scaling_case(total_rows: int, n_levels: int, ticks: int, seed: int = 1):
 
 def scaling_table(ticks: int = 300) -> None:
     rows_grid, levels_grid = (50, 100, 200, 300, 500), (2, 3, 4, 5, 6)
-    print(f"\nScaling: median us per solve ({N} joints, {ticks} ticks each; the first level is the"
-          " 18-row joint box)")
+    print(
+        f"\nScaling: median us per solve ({N} joints, {ticks} ticks each; the first level is the"
+        " 18-row joint box)"
+    )
     print("  rows \\ levels " + "".join(f"{n:>9d}" for n in levels_grid))
     fallbacks = 0
     for rows in rows_grid:

@@ -79,25 +79,22 @@ def main():
 
     q = home.copy()
     cascade, tick, states = [], [], []
-    rows = None
     for k in range(args.ticks + 200):
-        result = core.tick(q, TaskInputs(references=circle_references(start, k * T)))
-        if k >= 200:  # warm-up: imports, first factorizations
+        refs = circle_references(start, k * T)
+        result = core.tick(q, TaskInputs(references=refs))
+        if k >= 200:  # warm-up: imports, JIT compilation, first factorizations
             cascade.append(result.times_s["cascade"])
             tick.append(result.times_s["total"])
-            states.append((q.copy(), result.state, circle_references(start, k * T)))
-        if rows is None:
-            rows = {
-                name: level.A.shape[0]
-                for name, level in zip(
-                    hierarchy.names,
-                    hierarchy.levels(
-                        result.state, TaskInputs(references=circle_references(start, 0.0))
-                    ),
-                    strict=True,
-                )
-            }
+            states.append((q, refs))  # only what DiffIK needs: no state kept alive
         q = integrate_command(q, result.qdot, T)
+    rows = {
+        name: r.A.shape[0]
+        for name, r in zip(
+            hierarchy.names,
+            hierarchy.levels(result.state, TaskInputs(references=refs)),
+            strict=True,
+        )
+    }
 
     # Drake's DiffIK on the same states: the 12 end-effector rows as one constrained QP.
     q_lo, q_hi, v_lo, v_hi = command_limits(robot)
@@ -109,7 +106,7 @@ def main():
     params.set_joint_velocity_limits((v_lo, v_hi))
     params.set_nominal_joint_position(np.r_[0.0, home[2:]])
     diffik, diffik_tick = [], []
-    for q_k, state, refs in states:
+    for q_k, refs in states:
         t0 = time.perf_counter()
         state = kin.compute(q_k)
         J = np.vstack([state.frames[f"{s}_tcp"].J_W for s in ("left", "right")])
@@ -141,7 +138,7 @@ def main():
     try:
         from hqp_scaling import scaling_table  # same folder
 
-        print(scaling_table())
+        scaling_table()  # prints itself
     except ImportError:
         pass
     print(

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 
@@ -141,19 +142,16 @@ class RobotKinematics:
             points_C.append(X_CJ.translation())
             joint_slots.append(slot[joint.child_body().index()])
         self._axes_C, self._points_C = np.array(axes_C), np.array(points_C)
-        assert joint_slots == list(range(len(joints)))
+        assert joint_slots == list(range(len(joints)))  # the kernel relies on this order
         self._num_joint_bodies = len(joints)
         kinds = ["prismatic"] + [j.type_name() for j in joints]
         self._prismatic = np.array([k == "prismatic" for k in kinds])
         # Which command joints move each target (the heading moves what base_x moves).
         movers = [plant.GetJointByName("base_x", self._instance)] + joints
         affected = [plant.GetBodiesKinematicallyAffectedBy([j.index()]) for j in movers]
-        self._moved = np.array(
-            [[b.index() in a for a in affected] for b in target_bodies], dtype=float
-        )[:, None, :]  # (targets, 1, 18)
-        self._prismatic_columns = np.flatnonzero(self._prismatic)
-        nf = len(frames_)
-        self._frame_angular = np.where(self._prismatic, 0.0, 1.0) * self._moved[:nf]
+        self._moved_mask = np.array([[b.index() in a for a in affected] for b in target_bodies])
+        self._tree = _KinematicTree(plant, self._instance, self._bodies)
+        self._q_robot = plant.GetPositions(self._context, self._instance)
 
     @property
     def frame_names(self) -> tuple[str, ...]:
@@ -165,39 +163,179 @@ class RobotKinematics:
 
     def compute(self, q: np.ndarray, head: np.ndarray | None = None) -> KinematicState:
         """The state at measured positions ``q`` (19) and head pan/tilt ``head`` (rad)."""
-        plant, context = self.plant, self._context
-        q_robot = plant.GetPositions(context, self._instance)
+        q_robot = self._q_robot
         q_robot[self._iq] = q
         if head is not None:
             q_robot[self._ih] = head
-        plant.SetPositions(context, self._instance, q_robot)
-        X = np.array([b.EvalPoseInWorld(context).GetAsMatrix4() for b in self._bodies])
-        R, p = X[:, :3, :3], X[:, :3, 3]
-        nj = self._num_joint_bodies
-        R_joint, p_joint = R[:nj], p[:nj]
-        # Axes and origins of the 18 command joints, as (3, 18) columns. (einsum costs several
-        # times more than a stacked matmul at these sizes.)
-        axes = np.empty((3, 18))
-        axes[:, 0] = math.cos(q[2]), math.sin(q[2]), 0.0
-        axes[:, 1:] = (R_joint @ self._axes_C[:, :, None])[:, :, 0].T
-        origins = np.zeros((3, 18))
-        origins[:, 1:] = (p_joint + (R_joint @ self._points_C[:, :, None])[:, :, 0]).T
-        slots = self._target_slots
-        targets = p[slots] + (R[slots] @ self._target_offsets[:, :, None])[:, :, 0]
-        lever = targets[:, :, None] - origins[None]  # (n, 3, 18)
-        ax, ay, az = axes
-        J = np.empty_like(lever)
-        J[:, 0] = ay * lever[:, 2] - az * lever[:, 1]
-        J[:, 1] = az * lever[:, 0] - ax * lever[:, 2]
-        J[:, 2] = ax * lever[:, 1] - ay * lever[:, 0]
-        for c in self._prismatic_columns:
-            J[:, :, c] = axes[:, c]
-        J *= self._moved
-        nf = len(self._frame_names)
+        X = self._tree.poses(q_robot)
+        nf, n = len(self._frame_names), len(self._target_slots)
+        targets, J6 = np.empty((n, 3)), np.empty((n, 6, 18))
+        _screw_jacobians(
+            X,
+            self._num_joint_bodies,
+            self._axes_C,
+            self._points_C,
+            q[2],
+            self._target_slots,
+            self._target_offsets,
+            self._moved_mask,
+            self._prismatic,
+            targets,
+            J6,
+        )
         frames = {}
         if nf:
-            J6 = np.concatenate((J[:nf], axes[None] * self._frame_angular), axis=1)
-            R_frames = R[slots[:nf]] @ self._frame_rotations
+            R_frames = X[self._target_slots[:nf], :3, :3] @ self._frame_rotations
             for k, name in enumerate(self._frame_names):
                 frames[name] = FrameState(R_frames[k], targets[k], J6[k])
-        return KinematicState(np.array(q, float), self._point_names, targets[nf:], J[nf:], frames)
+        return KinematicState(
+            np.array(q, float), self._point_names, targets[nf:], J6[nf:, :3], frames
+        )
+
+
+class _KinematicTree:
+    """Forward kinematics of the robot's tree in numba, from constants read off Drake once.
+
+    Per joint, in topological order: X_WC = X_WP · X_PF · X_FM(q) · X_MC, with F and M the
+    joint's frames on parent P and child C (X_MC = X_CM⁻¹) and X_FM a rotation about, or a
+    translation along, the joint axis (identity for welds). A test checks the poses against
+    Drake's own.
+    """
+
+    def __init__(self, plant, instance, bodies):
+        world = plant.world_body().index()
+        joints = [plant.get_joint(j) for j in plant.GetJointIndices(instance)]
+        by_parent = {}
+        for joint in joints:
+            by_parent.setdefault(joint.parent_body().index(), []).append(joint)
+        order, frontier = [], [world]
+        while frontier:  # breadth first from the world: parents before children
+            nxt = []
+            for b in frontier:
+                for joint in by_parent.get(b, []):
+                    order.append(joint)
+                    nxt.append(joint.child_body().index())
+            frontier = nxt
+        slot = {world: -1}
+        for k, joint in enumerate(order):
+            slot[joint.child_body().index()] = k
+        q0 = min(j.position_start() for j in joints if j.num_positions())
+        kinds = {"weld": 0, "revolute": 1, "prismatic": 2}
+        self._parent = np.array([slot[j.parent_body().index()] for j in order])
+        self._kind = np.array([kinds[j.type_name()] for j in order])
+        self._q_index = np.array(
+            [j.position_start() - q0 if j.num_positions() else 0 for j in order]
+        )
+        self._X_PF = np.array(
+            [j.frame_on_parent().GetFixedPoseInBodyFrame().GetAsMatrix4() for j in order]
+        )
+        self._X_MC = np.array(
+            [j.frame_on_child().GetFixedPoseInBodyFrame().inverse().GetAsMatrix4() for j in order]
+        )
+        self._axis = np.array(
+            [
+                j.revolute_axis()
+                if j.type_name() == "revolute"
+                else j.translation_axis()
+                if j.type_name() == "prismatic"
+                else np.zeros(3)
+                for j in order
+            ]
+        )
+        self._select = np.array([slot[b.index()] for b in bodies])
+        self._X = np.empty((len(order), 4, 4))
+
+    def poses(self, q_robot: np.ndarray) -> np.ndarray:
+        """X_WB (4 x 4) of the selected bodies at the robot's positions ``q_robot``."""
+        _forward_kinematics(
+            self._parent,
+            self._kind,
+            self._q_index,
+            self._X_PF,
+            self._X_MC,
+            self._axis,
+            q_robot,
+            self._X,
+        )
+        return self._X[self._select]
+
+
+@numba.njit(cache=True)
+def _forward_kinematics(parent, kind, q_index, X_PF, X_MC, axis, q, X):
+    X_FM = np.eye(4)
+    for k in range(len(parent)):
+        X_FM[:] = 0.0
+        X_FM[3, 3] = 1.0
+        if kind[k] == 1:  # revolute: Rodrigues
+            x, y, z = axis[k, 0], axis[k, 1], axis[k, 2]
+            c, s = math.cos(q[q_index[k]]), math.sin(q[q_index[k]])
+            t = 1.0 - c
+            X_FM[0, 0], X_FM[0, 1], X_FM[0, 2] = t * x * x + c, t * x * y - s * z, t * x * z + s * y
+            X_FM[1, 0], X_FM[1, 1], X_FM[1, 2] = t * x * y + s * z, t * y * y + c, t * y * z - s * x
+            X_FM[2, 0], X_FM[2, 1], X_FM[2, 2] = t * x * z - s * y, t * y * z + s * x, t * z * z + c
+        else:
+            X_FM[0, 0] = X_FM[1, 1] = X_FM[2, 2] = 1.0
+            if kind[k] == 2:  # prismatic
+                d = q[q_index[k]]
+                X_FM[0, 3], X_FM[1, 3], X_FM[2, 3] = axis[k, 0] * d, axis[k, 1] * d, axis[k, 2] * d
+        X_WF = X_PF[k] if parent[k] < 0 else _mul4(X[parent[k]], X_PF[k])
+        X[k] = _mul4(_mul4(X_WF, X_FM), X_MC[k])
+
+
+@numba.njit(cache=True)
+def _mul4(A, B):
+    """A B for homogeneous transforms (numba's @ would need SciPy's BLAS)."""
+    C = np.zeros((4, 4))
+    for i in range(3):
+        for j in range(4):
+            C[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+        C[i, 3] += A[i, 3]
+    C[3, 3] = 1.0
+    return C
+
+
+@numba.njit(cache=True)
+def _screw_jacobians(
+    X, n_joints, axes_C, points_C, yaw, slots, offsets, moved, prismatic, targets, J
+):
+    """Fills ``targets`` (n, 3) and ``J`` (n, 6, 18) from the body poses ``X`` (b, 4, 4).
+
+    Command joint 0 is the heading (prismatic along (cos yaw, sin yaw, 0)); joints 1..17 sit on
+    the first ``n_joints`` bodies, with axis ``axes_C`` and a point ``points_C`` in that body.
+    Column j of target t: [a_j × (p_t − o_j); a_j] (revolute) or [a_j; 0] (prismatic), zero
+    where joint j does not move the target's body.
+    """
+    axes = np.zeros((18, 3))
+    origins = np.zeros((18, 3))
+    axes[0, 0], axes[0, 1] = math.cos(yaw), math.sin(yaw)
+    for j in range(n_joints):
+        for r in range(3):
+            a, o = 0.0, X[j, r, 3]
+            for c in range(3):
+                a += X[j, r, c] * axes_C[j, c]
+                o += X[j, r, c] * points_C[j, c]
+            axes[j + 1, r], origins[j + 1, r] = a, o
+    for t in range(len(slots)):
+        b = slots[t]
+        for r in range(3):
+            v = X[b, r, 3]
+            for c in range(3):
+                v += X[b, r, c] * offsets[t, c]
+            targets[t, r] = v
+        for j in range(18):
+            if not moved[t, j]:
+                for r in range(6):
+                    J[t, r, j] = 0.0
+            elif prismatic[j]:
+                for r in range(3):
+                    J[t, r, j] = axes[j, r]
+                    J[t, r + 3, j] = 0.0
+            else:
+                lx = targets[t, 0] - origins[j, 0]
+                ly = targets[t, 1] - origins[j, 1]
+                lz = targets[t, 2] - origins[j, 2]
+                ax, ay, az = axes[j, 0], axes[j, 1], axes[j, 2]
+                J[t, 0, j] = ay * lz - az * ly
+                J[t, 1, j] = az * lx - ax * lz
+                J[t, 2, j] = ax * ly - ay * lx
+                J[t, 3, j], J[t, 4, j], J[t, 5, j] = ax, ay, az

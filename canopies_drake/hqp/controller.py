@@ -5,7 +5,12 @@ directly (benchmarks, kinematic rollouts, notebooks). Each :meth:`HQPController.
 measured joint positions and the task inputs and returns the 18 commanded velocities. The
 admittance's v(t − T) is the previous tick's command mapped through the current Jacobian,
 J(q_k) q̇_{k−1}: the end effector's own commanded velocity, free of sensor noise. A solver
-failure yields zero velocity (the solver's contract); so do non-finite inputs.
+failure yields zero velocity (the solver's contract), and so does a tick whose rows cannot be
+built (non-finite measurements or inputs make the level checks fail): the result then says
+``solver_failure`` with the reason, and the next tick starts from rest.
+
+The kinematics and task kernels are compiled by numba on first use (a few seconds, cached on
+disk afterwards): call :meth:`HQPController.tick` once before the real loop starts.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from canopies_drake.hqp.hierarchy import Hierarchy
-from canopies_drake.hqp.solver import HierarchicalQP, HQPSolution
+from canopies_drake.hqp.solver import HierarchicalQP, HQPSolution, HQPStatus, LevelStatus
 from canopies_drake.hqp.tasks import Admittance, TaskInputs
 from canopies_drake.joint_order import NUM_COMMANDED
 from canopies_drake.kinematics import KinematicState, RobotKinematics
@@ -46,6 +51,20 @@ class HQPController:
             for side in task.sides
         }
 
+    def _stop(self, reason: str) -> HQPSolution:
+        names = self.hierarchy.names
+        return HQPSolution(
+            qdot=np.zeros(NUM_COMMANDED),
+            slacks=[np.zeros(0) for _ in names],
+            violations=[0.0] * len(names),
+            status=HQPStatus.SOLVER_FAILURE,
+            level_status=[LevelStatus.NOT_SOLVED] * len(names),
+            level_names=list(names),
+            level_times_s=[0.0] * len(names),
+            clamped_rows=[np.zeros(0, int) for _ in names],
+            message=f"rows rejected: {reason}",
+        )
+
     def reset(self, qdot: np.ndarray | None = None) -> None:
         self.previous_qdot = np.zeros(NUM_COMMANDED) if qdot is None else np.array(qdot)
 
@@ -57,11 +76,14 @@ class HQPController:
             side: state.frames[frame].J_W @ self.previous_qdot
             for side, frame in self._admittance_frames.items()
         }
-        levels = self.hierarchy.levels(state, inputs)
+        try:
+            levels = self.hierarchy.levels(state, inputs)
+        except ValueError as e:  # NaN or inf in the measurements or the task inputs
+            levels, rejected = None, str(e)
         t2 = time.perf_counter()
-        solution = self.solver.solve(levels)
+        solution = self.solver.solve(levels) if levels is not None else self._stop(rejected)
         t3 = time.perf_counter()
-        qdot = solution.qdot if np.all(np.isfinite(solution.qdot)) else np.zeros(NUM_COMMANDED)
+        qdot = solution.qdot  # finite by the solver's contract (zero on any failure)
         self.previous_qdot = qdot
         return TickResult(
             qdot,

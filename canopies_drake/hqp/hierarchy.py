@@ -130,19 +130,22 @@ class Hierarchy:
     def levels(self, state: KinematicState, inputs: TaskInputs) -> list[Level]:
         """The solver levels for this tick; each task's rows stay in ``last_rows``."""
         out = []
-        self.last_rows = {}
+        last = self.last_rows = {}
         for name, tasks in zip(self.names, self.tasks, strict=True):
-            rows = [t.rows(state, inputs) for t in tasks]
-            for t, r in zip(tasks, rows, strict=True):
-                self.last_rows[t.name] = r
-            out.append(
-                Level(
-                    np.vstack([r.A for r in rows]),
-                    np.concatenate([r.lower for r in rows]),
-                    np.concatenate([r.upper for r in rows]),
-                    name=name,
+            rows = [task.rows(state, inputs) for task in tasks]
+            for task, r in zip(tasks, rows, strict=True):
+                last[task.name] = r
+            if len(rows) == 1:
+                out.append(Level(rows[0].A, rows[0].lower, rows[0].upper, name))
+            else:
+                out.append(
+                    Level(
+                        np.vstack([r.A for r in rows]),
+                        np.concatenate([r.lower for r in rows]),
+                        np.concatenate([r.upper for r in rows]),
+                        name=name,
+                    )
                 )
-            )
         return out
 
 

@@ -67,7 +67,7 @@ import functools
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 import daqp
@@ -88,13 +88,46 @@ def _identity(n: int) -> np.ndarray:
     return eye
 
 
+# Box structure of read-only row matrices (Level.box's identity, a task's constant selection
+# rows), keyed by id with the array kept alive so the id cannot be reused.
+_BOX_CACHE: dict[int, tuple] = {}
+
+
+def _box_structure(A: np.ndarray, checked: bool = False) -> tuple | None:
+    """(box_index, box_identity, box_unique) when every row of A selects one joint with
+    coefficient 1 (joint limits written as identity rows), else (None, False, False).
+
+    Cached for read-only matrices. Returns None when A is not cached and not yet ``checked``
+    (finite), so the caller checks it first and a cached A never needs the check again.
+    """
+    cached = _BOX_CACHE.get(id(A))
+    if cached is not None and cached[0] is A:
+        return cached[1:]
+    if not checked:
+        return None
+    m, n = A.shape
+    result = (None, False, False)
+    if m == n and A is _identity(m):
+        result = (np.arange(m), True, True)
+    elif m and np.count_nonzero(A) == m:
+        rows = np.arange(m)
+        index = A.argmax(axis=1)
+        # m nonzeros and a 1 in every row: exactly one entry, 1, per row. (count_nonzero is
+        # used over .all(), which costs several times more on small arrays.)
+        if np.count_nonzero(A[rows, index] == 1.0) == m:
+            identity = m == n and np.count_nonzero(index == rows) == m
+            result = (index, identity, identity or np.bincount(index).max() == 1)
+    if not A.flags.writeable and len(_BOX_CACHE) < 64:
+        _BOX_CACHE[id(A)] = (A, *result)
+    return result
+
+
 def _rows(bound, m: int) -> np.ndarray:
     """A bound as one value per row; a scalar is repeated (np.broadcast_to is slower)."""
     bound = np.asarray(bound, dtype=float)
     return np.full(m, bound) if bound.ndim == 0 else bound
 
 
-@dataclass(frozen=True, eq=False)
 class Level:
     """One priority level: the rows ``lower <= A @ qd <= upper``.
 
@@ -107,75 +140,68 @@ class Level:
     lower bound is ``+inf`` or whose upper bound is ``-inf``, or a non-positive weight.
     """
 
-    A: np.ndarray
-    lower: np.ndarray
-    upper: np.ndarray
-    name: str = ""
-    slack_weight: float | np.ndarray = 1.0
-    # Derived once here so that the solver's per-tick loop does not redo them.
-    n_equalities: int = field(init=False, repr=False)
-    has_crossed_bounds: bool = field(init=False, repr=False)
-    # Set when every row selects one joint with coefficient 1 (Level.box, or identity rows):
-    # row j bounds qd[box_index[j]]; box_unique if no joint repeats, box_identity if box_index
-    # is 0..n-1.
-    box_index: np.ndarray | None = field(init=False, repr=False, default=None)
-    box_unique: bool = field(init=False, repr=False, default=False)
-    box_identity: bool = field(init=False, repr=False, default=False)
+    __slots__ = (
+        "A",
+        "lower",
+        "upper",
+        "name",
+        "slack_weight",
+        "n_equalities",
+        "has_crossed_bounds",
+        "box_index",
+        "box_unique",
+        "box_identity",
+    )
 
-    def __post_init__(self) -> None:
-        A = np.asarray(self.A, dtype=float)
-        lower = np.asarray(self.lower, dtype=float)
-        upper = np.asarray(self.upper, dtype=float)
+    def __init__(self, A, lower, upper, name: str = "", slack_weight: float | np.ndarray = 1.0):
+        # A plain slotted class: this runs for every level of every tick, where a frozen
+        # dataclass's per-field __setattr__ cost more than the checks themselves.
+        A = np.asarray(A, dtype=float)
+        lower = np.asarray(lower, dtype=float)
+        upper = np.asarray(upper, dtype=float)
+        self.name = name
         if A.ndim != 2:
-            raise ValueError(f"level {self.name!r}: A must be 2-D (m, n), got shape {A.shape}")
+            raise ValueError(f"level {name!r}: A must be 2-D (m, n), got shape {A.shape}")
         m = A.shape[0]
         if lower.shape != (m,) or upper.shape != (m,):
             raise ValueError(
-                f"level {self.name!r}: lower and upper must have shape ({m},) to match A "
+                f"level {name!r}: lower and upper must have shape ({m},) to match A "
                 f"{A.shape}, got {lower.shape} and {upper.shape}"
             )
-        # One pass over the bounds: the smallest gap is NaN if any bound is NaN or a row has the
-        # same infinity on both sides, -inf if a row has lower = +inf or upper = -inf.
-        gap = upper - lower
-        smallest_gap = gap.min() if m else 0.0
-        if not smallest_gap > -math.inf:
-            self._raise_bad_bounds(lower, upper)
-        if not math.isfinite(A.sum()):
-            raise ValueError(f"level {self.name!r}: A contains NaN or inf")
-        weight = self.slack_weight
-        if isinstance(weight, (int, float)):
-            if not 0.0 < weight < math.inf:
-                raise ValueError(f"level {self.name!r}: slack_weight must be positive and finite")
-            weight = float(weight)
+        if lower is upper:  # an equality task's b: no gaps to inspect
+            if not math.isfinite(lower.sum()):
+                raise ValueError(f"level {name!r}: lower or upper contains NaN or inf")
+            n_equalities, smallest_gap = m, 0.0
         else:
-            weight = np.asarray(weight, dtype=float)
-            if weight.shape != (m,):
-                raise ValueError(f"level {self.name!r}: slack_weight must be a scalar or ({m},)")
-            if not (np.isfinite(weight).all() and (weight > 0).all()):
-                raise ValueError(f"level {self.name!r}: slack_weight must be positive and finite")
-        object.__setattr__(self, "A", A)
-        object.__setattr__(self, "lower", lower)
-        object.__setattr__(self, "upper", upper)
-        object.__setattr__(self, "slack_weight", weight)
-        object.__setattr__(self, "n_equalities", int(np.count_nonzero(gap == 0.0)))
-        object.__setattr__(self, "has_crossed_bounds", bool(smallest_gap < 0.0))
-        # Rows that each select one joint (joint limits written as identity rows) are a box:
-        # the solver then uses the closed form and simple bounds. General rows pay one count;
-        # Level.box's shared identity is recognised without looking at it.
-        if m == A.shape[1] and A is _identity(m):
-            object.__setattr__(self, "box_index", np.arange(m))
-            object.__setattr__(self, "box_identity", True)
-            object.__setattr__(self, "box_unique", True)
-        elif m and np.count_nonzero(A) == m:
-            rows = np.arange(m)
-            index = A.argmax(axis=1)
-            # m nonzeros and a 1 in every row: exactly one entry, 1, per row. (count_nonzero is
-            # used over .all(), which costs several times more on small arrays.)
-            if np.count_nonzero(A[rows, index] == 1.0) == m:
-                identity = m == A.shape[1] and np.count_nonzero(index == rows) == m
-                object.__setattr__(self, "box_index", index)
-                object.__setattr__(self, "box_identity", identity)
-                object.__setattr__(self, "box_unique", identity or np.bincount(index).max() == 1)
+            # One pass over the bounds: the smallest gap is NaN if any bound is NaN or a row has
+            # the same infinity on both sides, -inf if a row has lower = +inf or upper = -inf.
+            gap = upper - lower
+            smallest_gap = gap.min() if m else 0.0
+            if not smallest_gap > -math.inf:
+                self._raise_bad_bounds(lower, upper)
+            n_equalities = int(np.count_nonzero(gap == 0.0))
+        box = _box_structure(A)  # a cached (constant, read-only) A was checked when first seen
+        if box is None:
+            if not math.isfinite(A.sum()):
+                raise ValueError(f"level {name!r}: A contains NaN or inf")
+            box = _box_structure(A, checked=True)
+        if slack_weight.__class__ is float or isinstance(slack_weight, (int, float)):
+            if not 0.0 < slack_weight < math.inf:
+                raise ValueError(f"level {name!r}: slack_weight must be positive and finite")
+            slack_weight = float(slack_weight)
+        else:
+            slack_weight = np.asarray(slack_weight, dtype=float)
+            if slack_weight.shape != (m,):
+                raise ValueError(f"level {name!r}: slack_weight must be a scalar or ({m},)")
+            if not (np.isfinite(slack_weight).all() and (slack_weight > 0).all()):
+                raise ValueError(f"level {name!r}: slack_weight must be positive and finite")
+        self.A, self.lower, self.upper, self.slack_weight = A, lower, upper, slack_weight
+        self.n_equalities = n_equalities
+        self.has_crossed_bounds = bool(smallest_gap < 0.0)
+        self.box_index, self.box_identity, self.box_unique = box
+
+    def __repr__(self) -> str:
+        return f"Level(name={self.name!r}, rows={self.m}, n={self.n})"
 
     def _raise_bad_bounds(self, lower: np.ndarray, upper: np.ndarray) -> None:
         if np.isnan(lower).any() or np.isnan(upper).any():
@@ -498,8 +524,9 @@ class _DaqpBackend:
             return x, f"{error}; {error_soft}; solved with slack variables"
         # Rare (module docstring); an interior-point solve of the same QP costs milliseconds
         # but does not break down on degenerate stacks.
-        x, error_clarabel = self._last_resort.solve_level(i, stack, level, lower, upper, n_eq,
-                                                          qd_above)
+        x, error_clarabel = self._last_resort.solve_level(
+            i, stack, level, lower, upper, n_eq, qd_above
+        )
         if x is not None:
             return x, f"{error}; {error_soft}; {error_slack}; solved by Clarabel"
         return None, f"{error}; {error_soft}; {error_slack}; {error_clarabel}"
@@ -519,9 +546,14 @@ class _DaqpBackend:
         rows = n_fixed + m
         model = daqp.Model()
         model.settings = self._settings
-        flag, _ = model.setup(self._damping * np.eye(n), np.zeros(n), stack.A[:rows],
-                              stack.upper[: n + rows], stack.lower[: n + rows],
-                              stack.sense[: n + rows])
+        flag, _ = model.setup(
+            self._damping * np.eye(n),
+            np.zeros(n),
+            stack.A[:rows],
+            stack.upper[: n + rows],
+            stack.lower[: n + rows],
+            stack.sense[: n + rows],
+        )
         if flag < 0:
             return None, f"every row soft: daqp setup failed (exit flag {flag})"
         _soft_weights(model, n + n_fixed, level.slack_weight, m)
@@ -535,8 +567,12 @@ class _DaqpBackend:
         n, n_fixed, m = self._n, stack.rows, level.A.shape[0]
         rows = n_fixed + m
         H = np.zeros((n + m, n + m))
-        np.fill_diagonal(H, np.concatenate([np.full(n, self._damping),
-                                            2.0 * np.broadcast_to(level.slack_weight, (m,))]))
+        np.fill_diagonal(
+            H,
+            np.concatenate(
+                [np.full(n, self._damping), 2.0 * np.broadcast_to(level.slack_weight, (m,))]
+            ),
+        )
         A = np.zeros((rows, n + m))
         A[:n_fixed, :n] = stack.A[:n_fixed]
         A[n_fixed:, :n] = level.A
@@ -544,8 +580,7 @@ class _DaqpBackend:
         lower = np.concatenate([stack.lower[: n + n_fixed], lower])
         upper = np.concatenate([stack.upper[: n + n_fixed], upper])
         sense = np.concatenate([stack.sense[: n + n_fixed], np.zeros(m, dtype=np.intc)])
-        x, _, exitflag, _ = daqp.solve(H, np.zeros(n + m), A, upper, lower, sense,
-                                       **self._settings)
+        x, _, exitflag, _ = daqp.solve(H, np.zeros(n + m), A, upper, lower, sense, **self._settings)
         if exitflag < 1:
             return None, f"slack variables: daqp exit flag {exitflag}"
         return x[:n], ""

@@ -38,6 +38,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from canopies_drake.joint_order import NUM_COMMANDED, SIDES
@@ -47,15 +48,14 @@ from canopies_drake.kinematics import KinematicState
 COMMAND_TO_MEASURED = np.array([-1, 2] + list(range(3, 19)))
 
 
-@dataclass
 class Rows:
-    """QP rows ``lower <= A q̇ <= upper`` of one task, with its CBF values when it has any."""
+    """QP rows ``lower <= A q̇ <= upper`` of one task, with its CBF values when it has any:
+    ``h`` (m or rad, one per row) and ``h_min``, the threshold each h is measured above."""
 
-    A: np.ndarray
-    lower: np.ndarray
-    upper: np.ndarray
-    h: np.ndarray | None = None  # CBF values (m or rad), one per row
-    h_min: np.ndarray | None = None  # the distance each h is measured above (its threshold)
+    __slots__ = ("A", "lower", "upper", "h", "h_min")
+
+    def __init__(self, A, lower, upper, h=None, h_min=None):
+        self.A, self.lower, self.upper, self.h, self.h_min = A, lower, upper, h, h_min
 
 
 @dataclass
@@ -149,25 +149,44 @@ class JointLimits(Task):
         self.v_lo = np.asarray(velocity_lower, float)
         self.v_hi = np.asarray(velocity_upper, float)
         self.gain = gain
-        self._has_position = COMMAND_TO_MEASURED >= 0
         if not (
             np.all(self.q_lo <= self.q_hi) and np.all(self.v_lo <= 0) and np.all(self.v_hi >= 0)
         ):
             raise ValueError("joint limits: expected lower <= upper and velocity limits around 0")
         self._A = np.eye(NUM_COMMANDED)
+        self._A.setflags(write=False)  # constant identity rows: the solver's cached box path
+        self._zeros = np.zeros(NUM_COMMANDED)
 
     def rows(self, state, inputs):
-        q = np.where(self._has_position, state.q[np.maximum(COMMAND_TO_MEASURED, 0)], 0.0)
-        h_lo = np.where(self._has_position, q - self.q_lo, np.inf)
-        h_hi = np.where(self._has_position, self.q_hi - q, np.inf)
-        lower = np.maximum(self.v_lo, -self.gain * h_lo)
-        upper = np.minimum(self.v_hi, self.gain * h_hi)
-        # Past a limit by more than the velocity limit allows to undo in one CBF step:
-        # recover at the velocity limit.
-        lower = np.minimum(lower, self.v_hi)
-        upper = np.maximum(upper, self.v_lo)
-        h = np.minimum(h_lo, h_hi)
-        return Rows(self._A, lower, np.maximum(upper, lower), h, np.zeros(NUM_COMMANDED))
+        lower, upper, h = np.empty(NUM_COMMANDED), np.empty(NUM_COMMANDED), np.empty(NUM_COMMANDED)
+        _joint_limit_rows(
+            state.q,
+            COMMAND_TO_MEASURED,
+            self.q_lo,
+            self.q_hi,
+            self.v_lo,
+            self.v_hi,
+            self.gain,
+            lower,
+            upper,
+            h,
+        )
+        return Rows(self._A, lower, upper, h, self._zeros)
+
+
+@numba.njit(cache=True)
+def _joint_limit_rows(q, to_measured, q_lo, q_hi, v_lo, v_hi, gain, lower, upper, h):
+    for j in range(len(lower)):
+        lo, hi, hj = v_lo[j], v_hi[j], math.inf
+        if to_measured[j] >= 0:
+            qj = q[to_measured[j]]
+            h_lo, h_hi = qj - q_lo[j], q_hi[j] - qj
+            lo, hi, hj = max(lo, -gain * h_lo), min(hi, gain * h_hi), min(h_lo, h_hi)
+        # Past a limit by more than one CBF step can undo at the velocity limit: recover at
+        # the velocity limit (the bounds never cross).
+        lo = min(lo, v_hi[j])
+        hi = max(hi, v_lo[j], lo)
+        lower[j], upper[j], h[j] = lo, hi, hj
 
 
 class VirtualWalls(Task):
@@ -186,31 +205,47 @@ class VirtualWalls(Task):
             self._walls.append(
                 (frame, n / np.linalg.norm(n), p1, np.array([point_names.index(x) for x in names]))
             )
+        m = sum(len(idx) for *_, idx in self._walls)
+        self._inf, self._mins = np.full(m, np.inf), np.full(m, min_distance)
 
     def rows(self, state, inputs):
         A, sigma = [], []
         for frame, n_F, p1_F, idx in self._walls:
             F = state.frames[frame]
-            n_W = F.R_W @ n_F
-            p = state.p_W[idx]
-            sigma.append((p - F.p_W) @ n_W - p1_F @ n_F)
-            # The plane moves with F: σ̇ = n·ṗ − n·v_F − ((p − p_F) × n)·ω_F, and
-            # (r × n)·ω = r·(n × ω), so the frame's part is n·J_v + r·([n]× J_ω).
-            J_frame = n_W @ F.J_W[:3] + (p - F.p_W) @ (_skew(n_W) @ F.J_W[3:])
-            A.append(n_W @ state.J_W[idx] - J_frame)
+            a, d = np.empty((len(idx), state.J_W.shape[2])), np.empty(len(idx))
+            _plane_distance_rows(
+                state.p_W, state.J_W, idx, F.R_W @ n_F, F.p_W + F.R_W @ p1_F, F.p_W, F.J_W, a, d
+            )
+            A.append(a)
+            sigma.append(d)
         A = A[0] if len(A) == 1 else np.vstack(A)
         h = (sigma[0] if len(sigma) == 1 else np.concatenate(sigma)) - self.min_distance
-        return Rows(A, -self.gain * h, self._inf(len(h)), h, self._mins(len(h)))
-
-    def _inf(self, m):
-        return np.full(m, np.inf)
-
-    def _mins(self, m):
-        return np.full(m, self.min_distance)
+        return Rows(
+            A, -self.gain * h, np.full(len(h), np.inf), h, np.full(len(h), self.min_distance)
+        )
 
 
-def _skew(r: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+@numba.njit(cache=True)
+def _plane_distance_rows(P, J, idx, n, p1, p_F, J_F, A, dist):
+    """Row r: signed distance n·(p − p¹) of point idx[r] from a plane moving with frame F, and
+    its rate n·J_p − n·J_v(F) − ((p − p_F) × n)·J_ω(F)."""
+    for r in range(len(idx)):
+        p = P[idx[r]]
+        dist[r] = n[0] * (p[0] - p1[0]) + n[1] * (p[1] - p1[1]) + n[2] * (p[2] - p1[2])
+        l0, l1, l2 = p[0] - p_F[0], p[1] - p_F[1], p[2] - p_F[2]
+        c0 = l1 * n[2] - l2 * n[1]
+        c1 = l2 * n[0] - l0 * n[2]
+        c2 = l0 * n[1] - l1 * n[0]
+        Jp = J[idx[r]]
+        for c in range(J.shape[2]):
+            A[r, c] = (
+                n[0] * (Jp[0, c] - J_F[0, c])
+                + n[1] * (Jp[1, c] - J_F[1, c])
+                + n[2] * (Jp[2, c] - J_F[2, c])
+                - c0 * J_F[3, c]
+                - c1 * J_F[4, c]
+                - c2 * J_F[5, c]
+            )
 
 
 class SelfCollisions(Task):
@@ -239,11 +274,6 @@ class SelfCollisions(Task):
         seg = np.array(seg_rows, dtype=float).reshape(-1, 4)
         i, a, b = seg[:, :3].astype(int).T
         self._i, self._a, self._b = i, a, b
-        # One-hot rows: the distance Jacobian is n·(J_i − (1 − t) J_a − t J_b), assembled as one
-        # (m, 3 n_points) @ (3 n_points, 18) product.
-        n_points = len(point_names)
-        eye = np.eye(n_points)
-        self._Ci, self._Ca, self._Cb = eye[i], eye[a], eye[b]
         self._boxes = [
             (
                 by_name[n].frame,
@@ -258,15 +288,9 @@ class SelfCollisions(Task):
 
     def rows(self, state, inputs):
         P, J = state.p_W, state.J_W
-        p, pa = P[self._i], P[self._a]
-        ab = P[self._b] - pa
-        t = ((p - pa) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-12)
-        np.clip(t, 0.0, 1.0, out=t)
-        diff = p - pa - t[:, None] * ab
-        dist = np.sqrt((diff * diff).sum(1))
-        n = diff / np.maximum(dist, 1e-9)[:, None]
-        C = self._Ci - self._Ca + t[:, None] * (self._Ca - self._Cb)
-        A = (C[:, :, None] * n[:, None, :]).reshape(len(t), 3 * len(P)) @ J.reshape(-1, J.shape[2])
+        m = len(self._i)
+        A, dist = np.empty((m, J.shape[2])), np.empty(m)
+        _segment_distance_rows(P, J, self._i, self._a, self._b, A, dist)
         if self._boxes:
             A, dist = [A], [dist]
             for frame, half, idx, _ in self._boxes:  # closest point of the box surface
@@ -283,6 +307,34 @@ class SelfCollisions(Task):
             A, dist = np.vstack(A), np.concatenate(dist)
         h = dist - self._mins
         return Rows(A, -self.gain * h, self._inf, h, self._mins)
+
+
+@numba.njit(cache=True)
+def _segment_distance_rows(P, J, i, a, b, A, dist):
+    """Row r: distance from point i[r] to the segment P[a[r]]–P[b[r]] (a point when a = b) and
+    its Jacobian n·(J_i − (1 − t) J_a − t J_b), t the closest point's parameter (clipped)."""
+    for r in range(len(i)):
+        p, pa, pb = P[i[r]], P[a[r]], P[b[r]]
+        ab0, ab1, ab2 = pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]
+        den = ab0 * ab0 + ab1 * ab1 + ab2 * ab2
+        t = 0.0
+        if den > 1e-12:
+            t = ((p[0] - pa[0]) * ab0 + (p[1] - pa[1]) * ab1 + (p[2] - pa[2]) * ab2) / den
+            t = min(max(t, 0.0), 1.0)
+        d0 = p[0] - pa[0] - t * ab0
+        d1 = p[1] - pa[1] - t * ab1
+        d2 = p[2] - pa[2] - t * ab2
+        norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        dist[r] = norm
+        s = 1.0 / max(norm, 1e-9)
+        n0, n1, n2 = d0 * s, d1 * s, d2 * s
+        Ji, Ja, Jb = J[i[r]], J[a[r]], J[b[r]]
+        for c in range(J.shape[2]):
+            A[r, c] = (
+                n0 * (Ji[0, c] - (1 - t) * Ja[0, c] - t * Jb[0, c])
+                + n1 * (Ji[1, c] - (1 - t) * Ja[1, c] - t * Jb[1, c])
+                + n2 * (Ji[2, c] - (1 - t) * Ja[2, c] - t * Jb[2, c])
+            )
 
 
 def _skew_batch(r: np.ndarray) -> np.ndarray:
@@ -311,6 +363,7 @@ class Admittance(Task):
         self.period = period
         self.frames = frames or {s: f"{s}_tcp" for s in self.sides}
         self.gains = {s: tuple(np.asarray(g, float) for g in gains[s]) for s in self.sides}
+        self._update_derived()
 
     def set_gains(self, side: str, mass, damping, stiffness) -> None:
         """Changes K_m, K_d, K_p of ``side`` (6-vectors), e.g. when the FSM switches mode."""
@@ -319,24 +372,117 @@ class Admittance(Task):
             np.asarray(damping, float),
             np.asarray(stiffness, float),
         )
+        self._update_derived()
+
+    def _update_derived(self) -> None:
+        # (K_m / T + K_d) and K_m / T per side, reused every tick.
+        self._D = {s: m / self.period + d for s, (m, d, _) in self.gains.items()}
+        self._Km_T = {s: m / self.period for s, (m, _, _) in self.gains.items()}
 
     def rows(self, state, inputs):
-        A, b = [], []
-        T = self.period
-        for side in self.sides:
+        n = len(self.sides)
+        A, b = np.empty((6 * n, NUM_COMMANDED)), np.empty(6 * n)
+        zero = np.zeros(6)
+        for k, side in enumerate(self.sides):
             K_m, K_d, K_p = self.gains[side]
             F = state.frames[self.frames[side]]
-            D = K_m / T + K_d
-            rhs = (K_m / T) * inputs.ee_velocity_previous.get(side, np.zeros(6))
-            rhs = rhs + inputs.wrench_W.get(side, np.zeros(6))
-            if self.track_reference:
-                ref = inputs.references[side]
-                rho = np.concatenate((ref.p - F.p_W, orientation_error(ref.quaternion_wxyz, F.R_W)))
-                rhs = rhs + K_m * ref.acceleration + K_d * ref.velocity + K_p * rho
-            A.append(D[:, None] * F.J_W)
-            b.append(rhs)
-        A, b = np.vstack(A), np.concatenate(b)
+            v_prev = inputs.ee_velocity_previous.get(side, zero)
+            wrench = inputs.wrench_W.get(side, zero)
+            ref = inputs.references[side] if self.track_reference else None
+            if ref is None:
+                p_d, q_d, v_d, a_d = F.p_W, _IDENTITY_QUATERNION, zero, zero
+            else:
+                p_d, q_d, v_d = ref.p, np.asarray(ref.quaternion_wxyz, float), ref.velocity
+                a_d = ref.acceleration
+            _admittance_rows(
+                F.J_W,
+                F.R_W,
+                F.p_W,
+                self._D[side],
+                self._Km_T[side],
+                K_m,
+                K_d,
+                K_p,
+                v_prev,
+                wrench,
+                p_d,
+                q_d,
+                v_d,
+                a_d,
+                ref is not None,
+                A[6 * k : 6 * k + 6],
+                b[6 * k : 6 * k + 6],
+            )
         return Rows(A, b, b)
+
+
+_IDENTITY_QUATERNION = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+@numba.njit(cache=True)
+def _admittance_rows(
+    J, R, p, D, Km_T, K_m, K_d, K_p, v_prev, wrench, p_d, q_d, v_d, a_d, track, A, b
+):
+    """(K_m/T + K_d) J q̇ = (K_m/T) v_prev + h_ext [+ K_m a_d + K_d v_d + K_p ρ̃ if track]."""
+    for r in range(6):
+        for c in range(J.shape[1]):
+            A[r, c] = D[r] * J[r, c]
+        b[r] = Km_T[r] * v_prev[r] + wrench[r]
+    if track:
+        rho = np.empty(6)
+        for r in range(3):
+            rho[r] = p_d[r] - p[r]
+        rho[3:] = _orientation_error(q_d, R)
+        for r in range(6):
+            b[r] += K_m[r] * a_d[r] + K_d[r] * v_d[r] + K_p[r] * rho[r]
+
+
+@numba.njit(cache=True)
+def _orientation_error(q_d, R):
+    """vec(o_d ∗ o⁻¹), the short way round (see :func:`orientation_error`)."""
+    t = R[0, 0] + R[1, 1] + R[2, 2]
+    if t > 0:
+        s = 2.0 * math.sqrt(1.0 + t)
+        w, x, y, z = (
+            0.25 * s,
+            (R[2, 1] - R[1, 2]) / s,
+            (R[0, 2] - R[2, 0]) / s,
+            (R[1, 0] - R[0, 1]) / s,
+        )
+    elif R[0, 0] >= R[1, 1] and R[0, 0] >= R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        w, x, y, z = (
+            (R[2, 1] - R[1, 2]) / s,
+            0.25 * s,
+            (R[0, 1] + R[1, 0]) / s,
+            (R[0, 2] + R[2, 0]) / s,
+        )
+    elif R[1, 1] >= R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        w, x, y, z = (
+            (R[0, 2] - R[2, 0]) / s,
+            (R[0, 1] + R[1, 0]) / s,
+            0.25 * s,
+            (R[1, 2] + R[2, 1]) / s,
+        )
+    else:
+        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        w, x, y, z = (
+            (R[1, 0] - R[0, 1]) / s,
+            (R[0, 2] + R[2, 0]) / s,
+            (R[1, 2] + R[2, 1]) / s,
+            0.25 * s,
+        )
+    # e = q_d ∗ conj(o)
+    aw, ax, ay, az = q_d[0], q_d[1], q_d[2], q_d[3]
+    ew = aw * w + ax * x + ay * y + az * z
+    ex = -aw * x + ax * w - ay * z + az * y
+    ey = -aw * y + ax * z + ay * w - az * x
+    ez = -aw * z - ax * y + ay * x + az * w
+    out = np.empty(3)
+    sign = 1.0 if ew >= 0 else -1.0
+    out[0], out[1], out[2] = sign * ex, sign * ey, sign * ez
+    return out
 
 
 class HandGuiding(Admittance):
@@ -366,6 +512,7 @@ class Posture(Task):
             )
         self._A = np.zeros((16, NUM_COMMANDED))
         self._A[:, 2:] = np.eye(16)
+        self._A.setflags(write=False)  # constant rows: the solver caches their box structure
 
     def rows(self, state, inputs):
         q_d = self.q_desired if inputs.posture is None else inputs.posture

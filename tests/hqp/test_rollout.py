@@ -62,3 +62,25 @@ def test_safety_rollout_keeps_every_cbf_nonnegative():
     lo = [j.position[0] for j in robot.joints]
     hi = [j.position[1] for j in robot.joints]
     assert np.all(q[3:] >= np.array(lo) - 1e-3) and np.all(q[3:] <= np.array(hi) + 1e-3)
+
+
+def test_non_finite_inputs_stop_the_robot_and_say_why():
+    robot, controller = load_robot_config(), load_controller_config()
+    kin = RobotKinematics(robot)
+    home = home_positions(robot)
+    hierarchy = build_hierarchy(
+        load_hierarchy_config("figure8_hand_guiding"), robot, controller, kin.point_names, home[3:]
+    )
+    core = HQPController(kin, hierarchy, HierarchicalQP(18))
+    push = np.array([0.0, 5.0, 0.0, 0.0, 0.0, 0.0])
+    moving = core.tick(home, TaskInputs(wrench_W={"right": push}))
+    assert moving.solution.ok and np.linalg.norm(moving.qdot) > 0
+    for q, wrench in (
+        (home, np.full(6, np.nan)),
+        (np.where(np.arange(19) == 7, np.nan, home), push),
+    ):
+        result = core.tick(q, TaskInputs(wrench_W={"right": wrench}))
+        assert not result.solution.ok and "rejected" in result.solution.message
+        assert np.array_equal(result.qdot, np.zeros(18))
+    # v(t - T) is the stopped command: the next good tick starts from rest.
+    assert np.array_equal(core.previous_qdot, np.zeros(18))

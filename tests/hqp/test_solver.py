@@ -117,8 +117,9 @@ def paper_cascade(seed: int, n: int = 18):
 def test_equality_hierarchy_matches_null_space_projection(seed):
     tasks = equality_tasks(seed)
     reference, sigma_min = null_space_cascade(tasks)
-    solution = HierarchicalQP(7).solve([Level.equality(J, b, f"t{i}") for i, (J, b) in
-                                        enumerate(tasks)])
+    solution = HierarchicalQP(7).solve(
+        [Level.equality(J, b, f"t{i}") for i, (J, b) in enumerate(tasks)]
+    )
     assert solution.ok
     # Damped least squares moves the solution by ~damping / sigma^2 (relative); the +-tolerance
     # bands of relaxed levels by ~tolerance / sigma.
@@ -137,8 +138,10 @@ def test_null_space_error_is_set_by_the_damping():
     tasks = equality_tasks(1)
     reference, _ = null_space_cascade(tasks)
     levels = [Level.equality(J, b) for J, b in tasks]
-    errors = [np.abs(HierarchicalQP(7, damping=d).solve(levels).qdot - reference).max()
-              for d in (1e-6, 1e-4)]
+    errors = [
+        np.abs(HierarchicalQP(7, damping=d).solve(levels).qdot - reference).max()
+        for d in (1e-6, 1e-4)
+    ]
     assert errors[0] < 1e-4
     assert errors[1] > 30 * errors[0]
 
@@ -178,9 +181,12 @@ def test_a_lower_level_never_degrades_a_higher_one(seed):
 
 def test_a_looser_box_below_never_loosens_a_box_above():
     n = 3
-    levels = [Level.box(n, -1.0, 1.0, "joint limits"), Level.box(n, -5.0, 5.0, "looser"),
-              Level.box(n, -0.5, 5.0, "one joint", index=np.array([1])),
-              Level.equality(np.eye(n), [3.0, -3.0, -3.0], "far target")]
+    levels = [
+        Level.box(n, -1.0, 1.0, "joint limits"),
+        Level.box(n, -5.0, 5.0, "looser"),
+        Level.box(n, -0.5, 5.0, "one joint", index=np.array([1])),
+        Level.equality(np.eye(n), [3.0, -3.0, -3.0], "far target"),
+    ]
     solution = HierarchicalQP(n).solve(levels)
     np.testing.assert_allclose(solution.qdot, [1.0, -0.5, -1.0], atol=3e-6)
     assert solution.level_status[:3] == [LevelStatus.MET] * 3
@@ -190,8 +196,9 @@ def test_an_infeasible_level_degrades_only_itself_and_below():
     n = 3
     box = Level.box(n, -1.0, 1.0, "box")
     # qd0 >= 0.5 and qd0 <= -0.5 at once: no qd meets this level.
-    contradiction = Level(np.array([[1.0, 0, 0], [1.0, 0, 0]]), [0.5, -np.inf], [np.inf, -0.5],
-                          "contradiction")
+    contradiction = Level(
+        np.array([[1.0, 0, 0], [1.0, 0, 0]]), [0.5, -np.inf], [np.inf, -0.5], "contradiction"
+    )
     other_joints = Level.equality(np.array([[0, 1.0, 0], [0, 0, 1.0]]), [0.3, -0.2], "others")
     solution = HierarchicalQP(n).solve([box, contradiction, other_joints])
     assert solution.ok and solution.status is HQPStatus.RELAXED and solution.relaxed
@@ -250,8 +257,9 @@ class FailingDaqp:
 
 def test_a_solver_failure_gives_zero_velocity_never_nan(monkeypatch):
     monkeypatch.setattr(solver_module, "daqp", FailingDaqp)
-    monkeypatch.setattr(solver_module._ClarabelBackend, "solve_level",
-                        lambda *args: (None, "injected failure"))
+    monkeypatch.setattr(
+        solver_module._ClarabelBackend, "solve_level", lambda *args: (None, "injected failure")
+    )
     levels = [Level.box(3, -1.0, 1.0, "box"), Level.equality(np.ones((1, 3)), [5.0], "sum")]
     solution = HierarchicalQP(3).solve(levels)
     assert_safe_failure(solution, "sum")
@@ -278,8 +286,11 @@ def test_a_failed_warm_solve_is_retried_from_scratch(monkeypatch):
 
         def solve(self):
             x, fval, exitflag, info = self._model.solve()
-            return (np.full_like(x, 123.0), fval, -4, info) if self._warm else (x, fval,
-                                                                                   exitflag, info)
+            return (
+                (np.full_like(x, 123.0), fval, -4, info)
+                if self._warm
+                else (x, fval, exitflag, info)
+            )
 
         def __getattr__(self, name):
             return getattr(self._model, name)
@@ -339,8 +350,10 @@ def test_crossed_bounds_are_clamped_and_reported(policy, expected):
     # 1.95 rad/s; joint 1 the mirror image; joint 2 has bounds crossed across zero.
     lower, upper = np.array([3.0, -1.95, 1.5, 0.0]), np.array([1.95, -3.0, -0.5, 1.0])
     # As a box (closed form) and as general rows 2 qd <= 2 b (daqp path).
-    for levels in ([Level.box(4, lower, upper, "limits")],
-                   [Level(2 * np.eye(4), 2 * lower, 2 * upper, "limits")]):
+    for levels in (
+        [Level.box(4, lower, upper, "limits")],
+        [Level(2 * np.eye(4), 2 * lower, 2 * upper, "limits")],
+    ):
         solution = HierarchicalQP(4, crossed_bounds=policy).solve(levels)
         assert solution.ok and solution.clamped
         assert solution.status is HQPStatus.CLAMPED_BOUNDS
@@ -355,8 +368,9 @@ def test_box_closed_form_is_the_level_optimum():
     n = 6
     outer = Level.box(n, -rng.uniform(0.1, 2, n), rng.uniform(0.1, 2, n), "outer")
     lower = rng.uniform(-3, 1, n)
-    inner = Level.box(n, lower, lower + rng.uniform(0, 1, n), "inner",
-                      slack_weight=rng.uniform(0.2, 5, n))
+    inner = Level.box(
+        n, lower, lower + rng.uniform(0, 1, n), "inner", slack_weight=rng.uniform(0.2, 5, n)
+    )
     partial = Level.box(n, 0.7, 0.9, "partial", index=np.array([4, 1]))
     for levels in ([inner], [outer, inner], [outer, partial]):
         closed = HierarchicalQP(n, damping=0.5).solve(levels)
@@ -375,9 +389,10 @@ def test_slack_weights_split_an_unmeetable_level():
 # --- 4. the two backends agree ----------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("make", "n", "seed"),
-                         [(mixed_hierarchy, 6, s) for s in range(4)]
-                         + [(paper_cascade, 18, s) for s in range(4)])
+@pytest.mark.parametrize(
+    ("make", "n", "seed"),
+    [(mixed_hierarchy, 6, s) for s in range(4)] + [(paper_cascade, 18, s) for s in range(4)],
+)
 def test_backends_agree(make, n, seed):
     levels = make(seed)
     fast = HierarchicalQP(n).solve(levels)
@@ -399,8 +414,9 @@ def test_weighted_single_qp_violates_a_priority_the_hqp_keeps():
     # pink/mink/DiffIK style: min 1 * (qd0 - 0.1)_+^2 + 1e-3 ||qd - (5, 0)||^2. With the hinge
     # active this is the least-squares problem below.
     rows = np.vstack([[1.0, 0.0], np.sqrt(1e-3) * np.eye(2)])
-    weighted, *_ = np.linalg.lstsq(rows, np.r_[0.1, np.sqrt(1e-3) * np.array([5.0, 0.0])],
-                                   rcond=None)
+    weighted, *_ = np.linalg.lstsq(
+        rows, np.r_[0.1, np.sqrt(1e-3) * np.array([5.0, 0.0])], rcond=None
+    )
     assert weighted[0] > 0.1 + 4e-3  # the hinge is indeed active: the bound is broken
     solution = HierarchicalQP(2).solve([bound, target])
     assert solution.violations[0] <= DEFAULTS.tolerance
@@ -421,8 +437,12 @@ def test_a_warm_started_solver_matches_a_fresh_one_tick_by_tick():
         t = 0.02 * tick
         # Slowly varying data, and a change of the number of wall rows halfway.
         walls = levels[1].A * (1 + 0.05 * np.sin(t)) if tick < 20 else levels[1].A[:40]
-        levels[1] = Level(walls, np.full(walls.shape[0], -np.inf),
-                          levels[1].upper[: walls.shape[0]] + 0.1 * np.sin(3 * t), "walls")
+        levels[1] = Level(
+            walls,
+            np.full(walls.shape[0], -np.inf),
+            levels[1].upper[: walls.shape[0]] + 0.1 * np.sin(3 * t),
+            "walls",
+        )
         levels[2] = Level.equality(levels[2].A, levels[2].lower + np.sin(t + rng.random()), "adm")
         warm, cold = persistent.solve(levels), HierarchicalQP(18).solve(levels)
         assert warm.ok and cold.ok
@@ -445,8 +465,13 @@ def test_repeated_box_rows_go_through_the_general_path_and_agree():
     n = 4
     cbf_lower, cbf_upper = np.array([-0.5, 0.2, -3, -1]), np.array([0.5, 1.0, 3, -0.4])
     velocity = np.full(n, 0.8)
-    separate = Level.box(n, np.r_[cbf_lower, -velocity], np.r_[cbf_upper, velocity], "limits",
-                         index=np.r_[np.arange(n), np.arange(n)])
+    separate = Level.box(
+        n,
+        np.r_[cbf_lower, -velocity],
+        np.r_[cbf_upper, velocity],
+        "limits",
+        index=np.r_[np.arange(n), np.arange(n)],
+    )
     merged = Level.box(n, np.maximum(cbf_lower, -velocity), np.minimum(cbf_upper, velocity))
     assert separate.box_index is not None and not separate.box_unique and merged.box_identity
     task = Level.equality(np.ones((1, n)), [10.0], "sum")

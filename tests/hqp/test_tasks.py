@@ -60,26 +60,51 @@ def test_kinematics_jacobians_match_finite_differences(robot, kin):
             np.testing.assert_allclose(omega, F.J_W[3:] @ u, atol=1e-5)
 
 
-def test_kinematics_match_drake_jacobians(robot, kin):
+def _drake_context(kin, q):
+    """A context of the kinematics' own plant at measured positions q (19)."""
+    from canopies_drake.joint_order import MEASURED_JOINTS
+
+    plant = kin.plant
+    context = plant.CreateDefaultContext()
+    positions = plant.GetPositions(context)
+    for name, value in zip(MEASURED_JOINTS, q, strict=True):
+        positions[plant.GetJointByName(name).position_start()] = value
+    plant.SetPositions(context, positions)
+    return plant, context
+
+
+def test_kinematics_match_drake_poses_and_jacobians(robot, kin):
     from pydrake.multibody.tree import JacobianWrtVariable
 
-    q = random_q(robot, np.random.default_rng(2))
-    s = kin.compute(q)
-    plant, context = kin.plant, kin._context
-    frame = plant.GetFrameByName("left_tcp")
-    J = plant.CalcJacobianSpatialVelocity(
-        context,
-        JacobianWrtVariable.kV,
-        frame,
-        np.zeros(3),
-        plant.world_frame(),
-        plant.world_frame(),
-    )
-    # Drake's plant v here: base x, y, yaw, torso yaw, lift, head 2, left arm 7, ...
-    left = J[:, 7:14]
-    np.testing.assert_allclose(s.frames["left_tcp"].J_W[3:, 4:11], left[:3], atol=1e-12)
-    np.testing.assert_allclose(s.frames["left_tcp"].J_W[:3, 4:11], left[3:], atol=1e-12)
-    assert not s.frames["left_tcp"].J_W[:, 11:].any()  # the right arm does not move the left tool
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        q = random_q(robot, rng)
+        s = kin.compute(q)
+        plant, context = _drake_context(kin, q)
+        for name, F in s.frames.items():
+            X = plant.GetFrameByName(name).CalcPoseInWorld(context)
+            np.testing.assert_allclose(F.R_W, X.rotation().matrix(), atol=1e-12)
+            np.testing.assert_allclose(F.p_W, X.translation(), atol=1e-12)
+        for point in robot.safety.points:
+            frame = plant.GetFrameByName(point.frame)
+            p = plant.CalcPointsPositions(
+                context, frame, np.asarray(point.offset)[:, None], plant.world_frame()
+            )[:, 0]
+            np.testing.assert_allclose(s.point(point.name).p_W, p, atol=1e-12)
+        frame = plant.GetFrameByName("left_tcp")
+        J = plant.CalcJacobianSpatialVelocity(
+            context,
+            JacobianWrtVariable.kV,
+            frame,
+            np.zeros(3),
+            plant.world_frame(),
+            plant.world_frame(),
+        )
+        # Drake's plant v here: base x, y, yaw, torso yaw, lift, head 2, left arm 7, ...
+        left = J[:, 7:14]
+        np.testing.assert_allclose(s.frames["left_tcp"].J_W[3:, 4:11], left[:3], atol=1e-12)
+        np.testing.assert_allclose(s.frames["left_tcp"].J_W[:3, 4:11], left[3:], atol=1e-12)
+        assert not s.frames["left_tcp"].J_W[:, 11:].any()  # the right arm never moves the left tool
 
 
 @pytest.mark.parametrize("task_name", ["joint_limits", "virtual_walls", "self_collisions"])
@@ -151,3 +176,18 @@ def test_admittance_moves_the_tool_the_way_it_is_pushed(robot, kin):
         K_m, K_d, _ = task.gains["right"]
         assert v[1] == pytest.approx(10.0 / (K_m[1] / task.period + K_d[1]), rel=1e-6)
     assert isinstance(task, Admittance)
+
+
+def test_compiled_orientation_error_matches_the_reference():
+    from pydrake.math import RollPitchYaw, RotationMatrix
+
+    from canopies_drake.hqp.tasks import _orientation_error
+
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        R = RotationMatrix(RollPitchYaw(rng.uniform(-3, 3, 3))).matrix()
+        q_d = rng.normal(size=4)
+        q_d /= np.linalg.norm(q_d)
+        np.testing.assert_allclose(
+            _orientation_error(q_d, R), orientation_error(q_d, R), atol=1e-12
+        )
