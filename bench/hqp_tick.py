@@ -6,7 +6,8 @@ Both tool references move on circles while a kinematic rollout integrates the co
 active sets change from tick to tick. Prints the median and p99 of (a) the cascade alone and
 (b) the whole tick (kinematics + task rows + cascade), the same-run ratio against Drake's
 ``DoDifferentialInverseKinematics`` (one constrained QP on the same 12 end-effector rows and
-joint limits, no CBF rows) and a scaling table, then one JSON line.
+joint limits; pydrake does not bind its AddLinearVelocityConstraint, so DiffIK carries none of
+the 71 CBF rows and does strictly less work) and a scaling table, then one JSON line.
 
     .venv/bin/python bench/hqp_tick.py [--ticks 3000]
 
