@@ -1,0 +1,364 @@
+"""Wrist F/T pre-processing (Section 6.1.2): payload compensation, low-pass, contact detection.
+
+Plain numpy; :mod:`canopies_drake.systems.ft_filter` wraps it as a Drake system.
+
+Sensor convention (see :mod:`canopies_drake.station.wrist_ft`): a reading ``wrench_S`` = [f; τ]
+(N, N·m) is the wrench the tool exerts on the wrist, expressed in the sensor frame S
+(``{side}_tool_link``) about S's origin. At rest it reads the payload's weight; a push F on the
+tool adds +F.
+
+Payload model. With gravity g_W = [0, 0, −9.81] m/s² and g_S = R_WSᵀ g_W, a payload of mass m
+(the tool and whatever it holds) with centre of mass c (in S, m) reads
+
+    f_S = m g_S + f_bias,        τ_S = c × (m g_S) + τ_bias = −[g_S]× (m c) + τ_bias,
+
+linear in the 10 unknowns θ = (m, m c, f_bias, τ_bias): one static pose gives 6 rows
+[g_S, 0, I, 0; 0, −[g_S]×, 0, I] θ. Forces fix m and f_bias once g_S takes two values; the
+torques fix m c only when the differences of the g_S span a plane (the null space of [d]× is d),
+so at least three orientations with gravity directions not all alike are needed.
+
+External wrench for the controller. After compensation (measured − predicted), what remains is
+the wrench h applied TO the tool by the environment or the operator (contact, a push), measured
+in S about S's origin. The controller takes it in W about the TCP T (``{side}_tcp``):
+
+    f_W = R_WS f_S,        τ_T,W = R_WS τ_S + (p_WS − p_WT) × f_W,
+
+so a push F at T reads h_ext = [F; 0] and a push moves the tool the way it is pushed in the
+admittance task (:mod:`canopies_drake.hqp.tasks`).
+
+Contact detection (in the spirit of Lippi et al., 2021, as the paper cites): the thresholds come
+from data. A contact-free window of low-pass-filtered compensated wrenches gives each axis's mean
+μ and standard deviation σ; an axis is "above" when |w − μ| > k σ + floor. Contact starts when
+some axis has stayed above for ``min_contact_time`` and ends when every axis has stayed below
+``hysteresis`` times its threshold for ``min_release_time``, so isolated noise spikes toggle
+nothing. Outside contact the filter's external wrench is zero.
+"""
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Self
+
+import numpy as np
+
+#: Gravity in W (m/s²), the station's.
+GRAVITY_W = np.array([0.0, 0.0, -9.81])
+
+
+@dataclass
+class FTFilterConfig:
+    """Wrist F/T filter parameters (YAML-loadable: no string annotations in this module).
+
+    ``cutoff_hz``: low-pass cutoff [Hz] (gain 1/√2 there). ``threshold_sigma``: k, the contact
+    threshold in standard deviations of the contact-free calibration window, plus
+    ``force_floor`` [N] / ``torque_floor`` [N·m]. ``hysteresis``: the release threshold as a
+    fraction of the contact threshold. ``min_contact_time`` / ``min_release_time`` [s]: how long
+    the condition must hold to enter / leave contact. ``added_mass_window`` [s]: how long the
+    system averages to weigh a grasped payload of unknown mass. ``warmup_time`` [s]: no contact
+    is reported this long after initialization, while the sensor and the low-pass settle (the
+    simulated station starts unloaded and rings for about 0.2 s).
+    """
+
+    cutoff_hz: float = 20.0
+    threshold_sigma: float = 4.5
+    force_floor: float = 0.1
+    torque_floor: float = 0.01
+    hysteresis: float = 0.5
+    min_contact_time: float = 0.01
+    min_release_time: float = 0.05
+    added_mass_window: float = 0.2
+    warmup_time: float = 0.25
+
+    def validate(self) -> None:
+        if not self.cutoff_hz > 0:
+            raise ValueError(f"cutoff_hz: expected a positive frequency [Hz], got {self.cutoff_hz}")
+        if not self.threshold_sigma > 0:
+            raise ValueError(f"threshold_sigma: expected > 0, got {self.threshold_sigma}")
+        if self.force_floor < 0 or self.torque_floor < 0:
+            raise ValueError("force_floor/torque_floor: expected >= 0")
+        if not 0 < self.hysteresis <= 1:
+            raise ValueError(f"hysteresis: expected 0 < hysteresis <= 1, got {self.hysteresis}")
+        if self.min_contact_time < 0 or self.min_release_time < 0:
+            raise ValueError("min_contact_time/min_release_time: expected >= 0 s")
+        if self.warmup_time < 0:
+            raise ValueError(f"warmup_time: expected >= 0 s, got {self.warmup_time}")
+        if not self.added_mass_window > 0:
+            raise ValueError(f"added_mass_window: expected > 0 s, got {self.added_mass_window}")
+
+
+# --- payload ------------------------------------------------------------------------------------
+
+
+def _skew(p: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+
+
+def _is_single(R_WS) -> bool:
+    return hasattr(R_WS, "matrix") or (isinstance(R_WS, np.ndarray) and R_WS.shape == (3, 3))
+
+
+def _rotations(R_WS) -> np.ndarray:
+    """(n, 3, 3) rotation matrices from one or a sequence of 3 x 3 arrays or RotationMatrix."""
+    if _is_single(R_WS):
+        R_WS = [R_WS]
+    return np.array([R.matrix() if hasattr(R, "matrix") else R for R in R_WS], float).reshape(
+        -1, 3, 3
+    )
+
+
+def gravity_in_sensor(R_WS, gravity_W=GRAVITY_W) -> np.ndarray:
+    """g_S = R_WSᵀ g_W for one rotation (3,) or a sequence of them (n, 3)."""
+    g = np.einsum("nji,j->ni", _rotations(R_WS), np.asarray(gravity_W, float))
+    return g[0] if _is_single(R_WS) else g
+
+
+def payload_regressor(g_S: np.ndarray) -> np.ndarray:
+    """The 6 x 10 rows Y with wrench_S = Y θ, θ = (m, m c, f_bias, τ_bias)."""
+    Y = np.zeros((6, 10))
+    Y[:3, 0] = g_S
+    Y[3:, 1:4] = -_skew(g_S)
+    Y[:3, 4:7] = np.eye(3)
+    Y[3:, 7:10] = np.eye(3)
+    return Y
+
+
+@dataclass(frozen=True)
+class PayloadEstimate:
+    """A payload (mass [kg], centre of mass ``com_S`` in S [m]) and the sensor's constant bias
+    (``force_bias`` [N], ``torque_bias`` [N·m]). ``residual_rms`` is the fit's per-axis RMS
+    residual [fx fy fz (N), τx τy τz (N·m)] (zeros when the estimate was not fitted)."""
+
+    mass: float
+    com_S: np.ndarray
+    force_bias: np.ndarray
+    torque_bias: np.ndarray
+    residual_rms: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(6))
+
+    @property
+    def parameters(self) -> np.ndarray:
+        """θ = (m, m c, f_bias, τ_bias), 10 entries."""
+        return np.concatenate(
+            ([self.mass], self.mass * np.asarray(self.com_S), self.force_bias, self.torque_bias)
+        )
+
+    def predict(self, R_WS, gravity_W=GRAVITY_W) -> np.ndarray:
+        """The reading (6) with no external wrench at orientation R_WS ((n, 6) for n of them)."""
+        w = self.mass * gravity_in_sensor(R_WS, gravity_W)
+        f = w + self.force_bias
+        tau = np.cross(self.com_S, w) + self.torque_bias
+        return np.concatenate((f, tau), axis=-1)
+
+    def compensate(self, R_WS, wrench_S) -> np.ndarray:
+        """measured − predicted: the external wrench on the tool, in S about S's origin."""
+        return np.asarray(wrench_S, float) - self.predict(R_WS)
+
+
+def identify_payload(
+    R_WS_list: Sequence,
+    wrench_S_list: Sequence,
+    *,
+    gravity_W=GRAVITY_W,
+    min_spread: float = 0.1,
+) -> PayloadEstimate:
+    """Least-squares payload and bias from static readings at several orientations.
+
+    ``R_WS_list``: n rotations of S in W (3 x 3 arrays or RotationMatrix); ``wrench_S_list``:
+    the n readings (n x 6) taken there, at rest and free of contact. Raises ValueError when the
+    orientations cannot determine all 10 unknowns: ``min_spread`` is the smallest accepted second
+    singular value of the centred unit gravity directions in S (for three poses, roughly the
+    angle in rad between their gravity directions).
+    """
+    R = _rotations(R_WS_list)
+    W = np.asarray(wrench_S_list, float).reshape(-1, 6)
+    if len(R) != len(W):
+        raise ValueError(f"identify_payload: {len(R)} rotations but {len(W)} wrenches")
+    g = gravity_in_sensor(R, gravity_W).reshape(-1, 3)
+    u = g / np.linalg.norm(gravity_W)
+    spread = np.linalg.svd(u - u.mean(axis=0), compute_uv=False) if len(u) > 1 else np.zeros(2)
+    if len(u) < 3 or spread[1] < min_spread:
+        raise ValueError(
+            "identify_payload: the poses are not rich enough to separate mass, centre of mass "
+            "and bias (rank-deficient regressor): need at least 3 sufficiently different wrist "
+            f"orientations, with gravity directions in S not all alike; got {len(u)} samples whose "
+            f"gravity directions spread {spread[1] if len(spread) > 1 else 0.0:.3g} "
+            f"(second singular value; need >= {min_spread})"
+        )
+    Y = np.concatenate([payload_regressor(gi) for gi in g])
+    theta, *_ = np.linalg.lstsq(Y, W.ravel(), rcond=None)
+    residual = (W.ravel() - Y @ theta).reshape(-1, 6)
+    mass = float(theta[0])
+    if mass <= 0:
+        raise ValueError(
+            f"identify_payload: identified mass {mass:.4g} kg <= 0; the readings must be the "
+            "wrench the tool exerts on the wrist (weight pointing down), see "
+            "canopies_drake.station.wrist_ft"
+        )
+    return PayloadEstimate(
+        mass=mass,
+        com_S=theta[1:4] / mass,
+        force_bias=theta[4:7],
+        torque_bias=theta[7:10],
+        residual_rms=np.sqrt(np.mean(residual**2, axis=0)),
+    )
+
+
+def add_point_mass(estimate: PayloadEstimate, mass: float, p_S) -> PayloadEstimate:
+    """The estimate with a point mass [kg] added at ``p_S`` (m, in S), e.g. a grasped bunch.
+    A negative mass removes one; the biases are unchanged."""
+    total = estimate.mass + mass
+    if total <= 0:
+        raise ValueError(f"add_point_mass: total mass {total:.4g} kg <= 0")
+    com = (estimate.mass * np.asarray(estimate.com_S) + mass * np.asarray(p_S, float)) / total
+    return dataclasses.replace(estimate, mass=float(total), com_S=com)
+
+
+def estimate_added_mass(
+    estimate: PayloadEstimate, R_WS, wrench_S_window, p_S=(0.0, 0.0, 0.0)
+) -> tuple[float, np.ndarray]:
+    """Weighs an extra payload (a grasped bunch) from a static, contact-free window.
+
+    ``R_WS``: the orientation (or one per sample); ``wrench_S_window``: raw readings (n x 6).
+    The mass is the least-squares fit of the force residual r = m_a g_S. The returned point
+    keeps ``p_S``'s component along gravity (a static pose cannot observe it) and fits the
+    perpendicular one from the torque residual τ = p × w, w = m_a g_S: p⊥ = (w × τ)/|w|².
+    Returns (mass [kg], p_S [m]); pass both to :func:`add_point_mass`.
+    """
+    W = np.asarray(wrench_S_window, float).reshape(-1, 6)
+    R = _rotations(R_WS)
+    if len(R) == 1:
+        R = np.repeat(R, len(W), axis=0)
+    g = gravity_in_sensor(R).reshape(-1, 3)
+    residual = W - estimate.predict(R).reshape(-1, 6)
+    mass = float(np.sum(g * residual[:, :3]) / np.sum(g * g))
+    return mass, fit_point_from_torque(mass * g.mean(axis=0), residual[:, 3:].mean(axis=0), p_S)
+
+
+def fit_point_from_torque(w: np.ndarray, tau: np.ndarray, p_prior) -> np.ndarray:
+    """The point p where the force ``w`` (a weight, in S) produces the torque τ = p × w about S's
+    origin: its component along w from ``p_prior``, the rest p⊥ = (w × τ)/|w|²."""
+    p_prior = np.asarray(p_prior, float)
+    ww = float(w @ w)
+    if ww < 1e-12:
+        return p_prior
+    return (p_prior @ w) * w / ww + np.cross(w, tau) / ww
+
+
+# --- external wrench ------------------------------------------------------------------------------
+
+
+def external_wrench_W(R_WS, p_WS, p_WT, wrench_S) -> np.ndarray:
+    """h_ext = [f_W; τ_T,W]: a compensated wrench (in S about S's origin) in W, about T."""
+    R = R_WS.matrix() if hasattr(R_WS, "matrix") else np.asarray(R_WS, float)
+    w = np.asarray(wrench_S, float)
+    f_W = R @ w[:3]
+    tau_W = R @ w[3:] + np.cross(np.asarray(p_WS, float) - np.asarray(p_WT, float), f_W)
+    return np.concatenate((f_W, tau_W))
+
+
+# --- low-pass -------------------------------------------------------------------------------------
+
+
+def lowpass_coefficients(cutoff_hz: float, period: float) -> tuple[float, float]:
+    """(a, b) of the first-order low-pass y_k = a y_{k−1} + b (x_k + x_{k−1}).
+
+    Tustin's discretisation of 1/(1 + s/ω_c), prewarped so that the discrete gain is exactly
+    1/√2 at ``cutoff_hz``; unit DC gain, zero at Nyquist."""
+    if not 0 < cutoff_hz < 0.5 / period:
+        raise ValueError(
+            f"cutoff_hz: expected 0 < cutoff < Nyquist = {0.5 / period:g} Hz, got {cutoff_hz}"
+        )
+    K = math.tan(math.pi * cutoff_hz * period)
+    return (1.0 - K) / (1.0 + K), K / (1.0 + K)
+
+
+class LowPassFilter:
+    """First-order IIR low-pass on vectors of ``size``, with its state (last input and output).
+
+    The state is a plain array ``[x_prev, y_prev]`` so the Drake system can keep it in its
+    context and call :meth:`step_state`."""
+
+    def __init__(self, cutoff_hz: float, period: float, size: int = 6):
+        self.a, self.b = lowpass_coefficients(cutoff_hz, period)
+        self.size = size
+        self.state = np.zeros(2 * size)
+
+    def reset(self, value=None) -> None:
+        """Restarts at rest at ``value`` (zeros by default): no transient for a constant input."""
+        v = np.zeros(self.size) if value is None else np.asarray(value, float)
+        self.state = np.concatenate((v, v))
+
+    def step_state(self, state: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(new state, output) for input ``x`` from ``state``, without touching ``self``."""
+        n = self.size
+        y = self.a * state[n:] + self.b * (x + state[:n])
+        return np.concatenate((x, y)), y
+
+    def step(self, x) -> np.ndarray:
+        self.state, y = self.step_state(self.state, np.asarray(x, float))
+        return y
+
+
+# --- contact detection ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ContactThresholds:
+    """Per-axis calibration of the detector: contact-free ``mean`` and ``std`` of the filtered
+    compensated wrench, and the contact ``threshold`` on |w − mean| (N for f, N·m for τ)."""
+
+    mean: np.ndarray
+    std: np.ndarray
+    threshold: np.ndarray
+
+    @classmethod
+    def never(cls) -> Self:
+        """Thresholds that never detect contact (for recording calibration windows)."""
+        return cls(np.zeros(6), np.zeros(6), np.full(6, np.inf))
+
+
+def calibrate_contact_thresholds(window, config: FTFilterConfig) -> ContactThresholds:
+    """Thresholds from a contact-free window (n x 6) of filtered, compensated wrenches (what the
+    detector will see): k σ + floor per axis, k = ``config.threshold_sigma``."""
+    W = np.asarray(window, float).reshape(-1, 6)
+    if len(W) < 10:
+        raise ValueError(f"calibrate_contact_thresholds: need >= 10 samples, got {len(W)}")
+    mean, std = W.mean(axis=0), W.std(axis=0)
+    floor = np.array([config.force_floor] * 3 + [config.torque_floor] * 3)
+    return ContactThresholds(mean, std, config.threshold_sigma * std + floor)
+
+
+class ContactDetector:
+    """Contact / no-contact with hysteresis and minimum durations, sampled every ``period``.
+
+    The state is a plain array ``[in_contact (0/1), samples the opposite condition has held]``
+    so the Drake system can keep it in its context and call :meth:`step_state`."""
+
+    def __init__(self, thresholds: ContactThresholds, config: FTFilterConfig, period: float):
+        self.thresholds = thresholds
+        self.release = config.hysteresis * np.asarray(thresholds.threshold)
+        # Consecutive samples needed, at least one: a condition lasting t covers t / period ticks.
+        self._enter = max(1, math.ceil(config.min_contact_time / period - 1e-9))
+        self._leave = max(1, math.ceil(config.min_release_time / period - 1e-9))
+        self.state = np.zeros(2)
+
+    def reset(self) -> None:
+        self.state = np.zeros(2)
+
+    def step_state(self, state: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, bool]:
+        """(new state, in contact) for the filtered compensated wrench ``w`` (6)."""
+        d = np.abs(np.asarray(w, float) - self.thresholds.mean)
+        in_contact, count = bool(state[0] > 0.5), state[1]
+        if not in_contact:
+            count = count + 1 if np.any(d > self.thresholds.threshold) else 0
+            if count >= self._enter:
+                in_contact, count = True, 0
+        else:
+            count = count + 1 if np.all(d < self.release) else 0
+            if count >= self._leave:
+                in_contact, count = False, 0
+        return np.array([float(in_contact), count]), in_contact
+
+    def step(self, w) -> bool:
+        self.state, contact = self.step_state(self.state, w)
+        return contact
