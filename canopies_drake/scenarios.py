@@ -348,6 +348,33 @@ class VineyardConfig:
 
 
 @dataclass
+class HarvestConfig:
+    """Parameters of the harvest FSM (m, s). Box poses are in the base frame B."""
+
+    pre_grasp_distance: float = 0.12
+    view_distance: float = 0.22
+    perception_timeout: float = 3.0
+    motion_timeout: float = 20.0
+    grip_time: float = 0.8
+    cut_time: float = 0.8
+    release_time: float = 1.0
+    no_contact_time: float = 3.0
+    guided_timeout: float = 120.0
+    box_pre_release_B: list[float] = field(default_factory=lambda: [0.30, 0.0, 0.98])
+    box_release_B: list[float] = field(default_factory=lambda: [0.30, 0.0, 0.82])
+    head_position: list[float] = field(default_factory=lambda: [1.2, 0.25])
+
+    def validate(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not value > 0:
+                raise ValueError(f"{f.name}: expected a positive number, got {value}")
+        for key in ("box_pre_release_B", "box_release_B"):
+            if len(getattr(self, key)) != 3:
+                raise ValueError(f"{key}: expected [x, y, z] in the base frame, m")
+
+
+@dataclass
 class Scenario:
     """One runnable experiment (``configs/scenarios/NAME.yaml``)."""
 
@@ -358,6 +385,12 @@ class Scenario:
     station: StationConfig = field(default_factory=StationConfig)
     vineyard: VineyardConfig = field(default_factory=VineyardConfig)
     recording_fps: float = 32.0
+    #: The controller's hierarchy (a file of configs/hierarchies) and velocity-limit scale.
+    hierarchy: str = "figure11_admittance_posture"
+    velocity_scale: float = 1.0
+    harvest: HarvestConfig = field(default_factory=HarvestConfig)
+    #: "rendered" (RgbdSensor label and depth images) or "scripted" (ground truth + flags).
+    perception: str = "rendered"
 
     def validate(self) -> None:
         if not self.duration > 0:
@@ -366,6 +399,10 @@ class Scenario:
             raise ValueError("initial_base_pose: expected [x, y, yaw] in m, m, rad")
         if not self.recording_fps > 0:
             raise ValueError(f"recording_fps: expected > 0, got {self.recording_fps}")
+        if self.perception not in ("rendered", "scripted"):
+            raise ValueError(f"perception: expected rendered or scripted, got {self.perception!r}")
+        if not 0 < self.velocity_scale <= 1:
+            raise ValueError(f"velocity_scale: expected 0 < scale <= 1, got {self.velocity_scale}")
 
 
 def load_robot_config(filename: str | Path = CONFIGS_DIR / "robot.yaml") -> RobotConfig:

@@ -58,11 +58,14 @@ class TrajectoryRequest:
     ``waypoints`` is a list of (p_WE (3,) [m], quaternion [w, x, y, z] (4,)) in W. A request
     whose ``request_id`` differs from the one being executed starts a new trajectory; id 0
     means "no request". ``limits`` None uses the executing system's default limits.
+    ``from_measured`` starts from the measured pose instead of the current desired one: after
+    hand-guiding the tool is wherever the operator left it, and the reference must start there.
     """
 
     request_id: int = 0
     waypoints: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
     limits: MotionLimits | None = None
+    from_measured: bool = False
 
 
 def _require_positive(name: str, value) -> float:

@@ -136,14 +136,21 @@ class Hierarchy:
             for task, r in zip(tasks, rows, strict=True):
                 last[task.name] = r
             if len(rows) == 1:
-                out.append(Level(rows[0].A, rows[0].lower, rows[0].upper, name))
+                r = rows[0]
+                out.append(Level(r.A, r.lower, r.upper, name, r.weight))
             else:
+                weight = 1.0
+                if any(np.ndim(r.weight) or r.weight != 1.0 for r in rows):
+                    weight = np.concatenate(
+                        [np.broadcast_to(r.weight, r.lower.shape) for r in rows]
+                    )
                 out.append(
                     Level(
-                        np.vstack([r.A for r in rows]),
+                        np.concatenate([r.A for r in rows]),
                         np.concatenate([r.lower for r in rows]),
                         np.concatenate([r.upper for r in rows]),
-                        name=name,
+                        name,
+                        weight,
                     )
                 )
         return out

@@ -91,6 +91,8 @@ def _identity(n: int) -> np.ndarray:
 # Box structure of read-only row matrices (Level.box's identity, a task's constant selection
 # rows), keyed by id with the array kept alive so the id cannot be reused.
 _BOX_CACHE: dict[int, tuple] = {}
+# Read-only per-row slack weights already checked (a task's constant weights), by id.
+_CHECKED_WEIGHTS: dict[int, np.ndarray] = {}
 
 
 def _box_structure(A: np.ndarray, checked: bool = False) -> tuple | None:
@@ -189,12 +191,19 @@ class Level:
             if not 0.0 < slack_weight < math.inf:
                 raise ValueError(f"level {name!r}: slack_weight must be positive and finite")
             slack_weight = float(slack_weight)
+        elif (
+            id(slack_weight) in _CHECKED_WEIGHTS
+            and _CHECKED_WEIGHTS[id(slack_weight)] is slack_weight
+        ):
+            pass  # a constant, read-only weight vector already checked
         else:
             slack_weight = np.asarray(slack_weight, dtype=float)
             if slack_weight.shape != (m,):
                 raise ValueError(f"level {name!r}: slack_weight must be a scalar or ({m},)")
             if not (np.isfinite(slack_weight).all() and (slack_weight > 0).all()):
                 raise ValueError(f"level {name!r}: slack_weight must be positive and finite")
+            if not slack_weight.flags.writeable and len(_CHECKED_WEIGHTS) < 64:
+                _CHECKED_WEIGHTS[id(slack_weight)] = slack_weight
         self.A, self.lower, self.upper, self.slack_weight = A, lower, upper, slack_weight
         self.n_equalities = n_equalities
         self.has_crossed_bounds = bool(smallest_gap < 0.0)

@@ -50,12 +50,14 @@ COMMAND_TO_MEASURED = np.array([-1, 2] + list(range(3, 19)))
 
 class Rows:
     """QP rows ``lower <= A q̇ <= upper`` of one task, with its CBF values when it has any:
-    ``h`` (m or rad, one per row) and ``h_min``, the threshold each h is measured above."""
+    ``h`` (m or rad, one per row) and ``h_min``, the threshold each h is measured above.
+    ``weight`` is the rows' slack weight within their level (Q_w of Eq. 10; 1 by default)."""
 
-    __slots__ = ("A", "lower", "upper", "h", "h_min")
+    __slots__ = ("A", "lower", "upper", "h", "h_min", "weight")
 
-    def __init__(self, A, lower, upper, h=None, h_min=None):
+    def __init__(self, A, lower, upper, h=None, h_min=None, weight=1.0):
         self.A, self.lower, self.upper, self.h, self.h_min = A, lower, upper, h, h_min
+        self.weight = weight
 
 
 @dataclass
@@ -349,7 +351,9 @@ class Admittance(Task):
 
     ``gains`` maps each side to (K_m, K_d, K_p) as 6-vectors (diagonals, [translational x3,
     rotational x3]); ``period`` is the control period T [s]; ``frames`` the end-effector frame
-    of each side. Hand-guiding is :class:`HandGuiding`.
+    of each side. :meth:`set_mode` switches one side between tracking its reference
+    (autonomous) and hand-guiding (guided: K_p = 0, no reference, Section 5.2), the operational
+    task switch of the high-level layer; :class:`HandGuiding` starts with every side guided.
     """
 
     name = "admittance"
@@ -363,7 +367,13 @@ class Admittance(Task):
         self.period = period
         self.frames = frames or {s: f"{s}_tcp" for s in self.sides}
         self.gains = {s: tuple(np.asarray(g, float) for g in gains[s]) for s in self.sides}
+        self.tracking = {s: self.track_reference for s in self.sides}
         self._update_derived()
+
+    def set_mode(self, side: str, mass, damping, stiffness, track_reference: bool) -> None:
+        """Sets ``side``'s gains and whether it tracks its reference (False: hand-guiding)."""
+        self.set_gains(side, mass, damping, stiffness)
+        self.tracking[side] = track_reference
 
     def set_gains(self, side: str, mass, damping, stiffness) -> None:
         """Changes K_m, K_d, K_p of ``side`` (6-vectors), e.g. when the FSM switches mode."""
@@ -388,7 +398,7 @@ class Admittance(Task):
             F = state.frames[self.frames[side]]
             v_prev = inputs.ee_velocity_previous.get(side, zero)
             wrench = inputs.wrench_W.get(side, zero)
-            ref = inputs.references[side] if self.track_reference else None
+            ref = inputs.references[side] if self.tracking[side] else None
             if ref is None:
                 p_d, q_d, v_d, a_d = F.p_W, _IDENTITY_QUATERNION, zero, zero
             else:
@@ -494,28 +504,35 @@ class HandGuiding(Admittance):
 
 
 class Posture(Task):
-    """Preferred joint configuration (Eqs. 31–32) on the 16 torso and arm joints.
+    """Preferred joint configuration (Eqs. 31–32) on the 16 torso and arm joints, plus a
+    still base: rows q̇ = q̇_d + K_jc (q_d − q) for the 16 joints and (v, ω) = 0 for the base.
 
-    The target comes from ``inputs.posture``/``posture_rate`` when given, else from the fixed
-    ``q_desired`` (16) with zero rate.
+    The paper's K_jc has no base entries; a tracked base should not creep while the arms work,
+    so at this lowest priority the base rows weigh ``base_weight`` times a joint row and the
+    base moves only when a higher level needs it. The target
+    comes from ``inputs.posture``/``posture_rate`` when given, else from the fixed ``q_desired``
+    (16) with zero rate.
     """
 
     name = "posture"
 
-    def __init__(self, gain, q_desired):
+    def __init__(self, gain, q_desired, base_weight: float = 1e6):
         self.gain = np.asarray(gain, float)
         self.q_desired = np.asarray(q_desired, float)
+        self._weight = np.r_[base_weight, base_weight, np.ones(16)]
+        self._weight.setflags(write=False)
         if self.gain.shape != (16,) or self.q_desired.shape != (16,):
             raise ValueError(
                 f"posture: expected 16 gains and 16 target positions, got {self.gain.shape} "
                 f"and {self.q_desired.shape}"
             )
-        self._A = np.zeros((16, NUM_COMMANDED))
-        self._A[:, 2:] = np.eye(16)
+        self._A = np.eye(NUM_COMMANDED)
         self._A.setflags(write=False)  # constant rows: the solver caches their box structure
 
     def rows(self, state, inputs):
         q_d = self.q_desired if inputs.posture is None else inputs.posture
-        rate = np.zeros(16) if inputs.posture_rate is None else inputs.posture_rate
-        b = rate + self.gain * (q_d - state.q[3:])
-        return Rows(self._A, b, b)
+        b = np.zeros(NUM_COMMANDED)
+        b[2:] = self.gain * (q_d - state.q[3:])
+        if inputs.posture_rate is not None:
+            b[2:] += inputs.posture_rate
+        return Rows(self._A, b, b, weight=self._weight)

@@ -56,8 +56,9 @@ class TrajectoryGenerator(LeafSystem):
 
     (ports per side in ``sides``; E is the frame ``{side}_tcp``.)
 
-    * ``X_WE_measured_{side}`` (abstract RigidTransform, must be connected) is read only at the
-      first update (initialization event): the desired pose starts where the tool is.
+    * ``X_WE_measured_{side}`` (abstract RigidTransform, must be connected) is read at the
+      first update (initialization event), so the desired pose starts where the tool is, and
+      when a request says ``from_measured`` (after hand-guiding).
     * ``goal_{side}`` (abstract :class:`~canopies_drake.trajectory.TrajectoryRequest`, optional)
       is read every ``period`` [s]. A request whose ``request_id`` is nonzero and differs from
       the one being executed starts a :class:`~canopies_drake.trajectory.PoseTrajectory`
@@ -147,6 +148,9 @@ class TrajectoryGenerator(LeafSystem):
             request = goal.Eval(context) if goal.HasValue(context) else None
             if request is not None and request.request_id not in (0, arm.request_id):
                 p, quat, _, _ = arm.trajectory.evaluate(t)
+                if request.from_measured:
+                    X_WE = self._measured[side].Eval(context)
+                    p, quat = X_WE.translation(), X_WE.rotation().ToQuaternion().wxyz()
                 finished = (
                     arm.request_id
                     if arm.request_id != 0 and arm.trajectory.done(t)

@@ -220,3 +220,30 @@ def test_malformed_request_names_the_port_and_the_request():
     gen.GetInputPort("goal_left").FixValue(context, bad)
     with pytest.raises(ValueError, match="goal_left request 4: waypoint 0 position"):
         Simulator(gen, context).Initialize()
+
+
+def test_a_request_from_measured_starts_where_the_tool_is():
+    """After hand-guiding the tool is away from the old reference: no jump back to it."""
+    import numpy as np
+    from pydrake.math import RigidTransform
+    from pydrake.systems.analysis import Simulator
+
+    from canopies_drake.systems.trajectory_generator import TrajectoryGenerator
+    from canopies_drake.trajectory import TrajectoryRequest
+
+    gen = TrajectoryGenerator(sides=("left",), period=0.01)
+    context = gen.CreateDefaultContext()
+    measured = gen.GetInputPort("X_WE_measured_left").FixValue(
+        context, RigidTransform([0.5, 0.2, 1.0])
+    )
+    sim = Simulator(gen, context)
+    sim.Initialize()
+    sim.AdvanceTo(0.1)
+    measured.GetMutableData().set_value(RigidTransform([0.6, 0.3, 1.1]))  # moved by hand
+    goal = np.array([0.6, 0.3, 1.1])
+    gen.GetInputPort("goal_left").FixValue(
+        context, TrajectoryRequest(1, [(goal, np.array([1.0, 0, 0, 0]))], from_measured=True)
+    )
+    sim.AdvanceTo(0.2)
+    pose = gen.GetOutputPort("pose_desired_left").Eval(context)
+    np.testing.assert_allclose(pose[:3], goal, atol=1e-9)
