@@ -1,0 +1,697 @@
+"""A stand-in for the project partners' grape and peduncle detector (Section 4.2, Fig. 14).
+
+The real detector (Coll-Ribes et al., 2023) segments bunches and peduncles in RGB-D images and
+returns each peduncle's 3-D position with a confidence; the FSM treats a peduncle as found only
+at confidence >= 0.9. This module renders the simulated cameras with Drake's VTK renderer and
+reads the answer off the label and depth images, so occlusion by leaves, distance and the field
+of view act on the result as they would on a real detector:
+
+* bunch pixels carry the render label of the bunch's ``berries`` body, peduncle pixels the label
+  of its ``peduncle`` body (MultibodyPlant labels each visual with its body's index);
+* each labelled pixel (u, v) with depth z is back-projected through the pinhole intrinsics,
+  p_C = z ((u − c_x)/f_x, (v − c_y)/f_y, 1), and re-expressed in W with the camera pose X_WC;
+* the bunch point is the centroid of the visible berry surface, moved 2/3 of the berry radius
+  along the mean ray (the depth of a sphere's centre behind the mean of its visible surface), so
+  it approximates the berries' centre; the peduncle point is the centroid of the visible
+  peduncle surface moved π r / 4 along the mean ray (cylinder axis behind its visible surface),
+  which for a fully visible peduncle is the grasp/cut point G halfway down it;
+* confidence = visible peduncle pixels / expected pixels, clipped to [0, 1]. "Expected" is the
+  analytic image area of an unoccluded peduncle (a vertical cylinder of the model's radius r and
+  length L, whose axis centre is where the visible pixels put it):
+
+      A_perp = 2 r L sin θ + π r² |cos θ|        (silhouette area seen along the ray, m²)
+      n_expected = f_x f_y A_perp d / z³          (pixels; d the distance, z the depth)
+
+  with θ the angle between the ray and the axis (the d / z³ is the pinhole's 1/cos³ stretch off
+  the optical axis). Leaves, other bunches, the berries below and the image border all remove
+  label pixels, so they all lower the confidence; a peduncle with no visible pixel has
+  confidence 0 and no position. Analytic rather than a second, leaf-free render: it costs
+  nothing, and it needs no second renderer with the leaves removed.
+
+Only the requested camera's images are evaluated, once per request, so rendering is paid only
+then: label + depth + detection take ~30 ms at 640x480 and ~7 ms at 424x240 on two cores
+(the very first render of a process ~0.1 s more, for VTK's set-up). The analytic expected area
+assumes the peduncle hangs vertically (z of W), as the scene's bunches do.
+
+Every random draw (misses, pixel and depth noise) comes from a generator seeded with
+(``config.seed``, request id), so a run is reproducible from its context alone.
+"""
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import (
+    ClippingRange,
+    ColorRenderCamera,
+    DepthRange,
+    DepthRenderCamera,
+    MakeRenderEngineVtk,
+    RenderCameraCore,
+    RenderEngineVtkParams,
+)
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageLabel16I, RgbdSensor
+
+from canopies_drake.station.vineyard import BERRY_RADII, P_PG, PEDUNCLE_LENGTH
+
+__all__ = [
+    "CAMERAS",
+    "CAMERA_FRAMES",
+    "PEDUNCLE_RADIUS",
+    "BunchLabels",
+    "CameraConfig",
+    "Detection",
+    "Perception",
+    "PerceptionConfig",
+    "PerceptionRequest",
+    "ScriptedBunch",
+    "ScriptedPerception",
+    "add_cameras",
+    "add_perception",
+    "aim_head_camera",
+    "bunch_labels",
+    "camera_info",
+    "connect_cameras",
+    "detect_bunches",
+    "expected_peduncle_pixels",
+]
+
+CAMERAS = ("head", "left_wrist", "right_wrist")
+#: The robot model's optical frame of each camera (z forward, x right, y down).
+CAMERA_FRAMES = {
+    "head": "head_camera_optical",
+    "left_wrist": "left_wrist_camera_optical",
+    "right_wrist": "right_wrist_camera_optical",
+}
+PEDUNCLE_RADIUS = 0.006  # m, the stem cylinder of canopies_drake.station.vineyard.bunch_sdf
+_BERRY_RADIUS = BERRY_RADII[0]
+#: Tolerance on "latency has elapsed" against the float sum of update periods.
+_TIME_EPS = 1e-9
+
+
+# --- Configuration (plain dataclasses, loadable with yaml_load_typed) ---------------------------
+
+
+@dataclass
+class CameraConfig:
+    """One RGB-D camera: image size [px], horizontal field of view [deg] and ranges [m]."""
+
+    width: int = 640
+    height: int = 480
+    fov_x_deg: float = 69.0  # Intel RealSense D435 colour camera
+    clipping_near: float = 0.01
+    clipping_far: float = 10.0
+    depth_min: float = 0.07
+    depth_max: float = 5.0
+
+    def validate(self) -> None:
+        if self.width < 8 or self.height < 8:
+            raise ValueError(f"width, height: expected >= 8 px, got {self.width}x{self.height}")
+        if not 1.0 < self.fov_x_deg < 170.0:
+            raise ValueError(f"fov_x_deg: expected 1..170 deg, got {self.fov_x_deg}")
+        if not 0 < self.clipping_near <= self.depth_min < self.depth_max <= self.clipping_far:
+            raise ValueError(
+                "clipping_near, depth_min, depth_max, clipping_far: expected "
+                "0 < clipping_near <= depth_min < depth_max <= clipping_far"
+            )
+
+    @property
+    def fov_y(self) -> float:
+        """Vertical field of view [rad] of square pixels with the horizontal ``fov_x_deg``."""
+        return 2 * math.atan(math.tan(math.radians(self.fov_x_deg) / 2) * self.height / self.width)
+
+
+def _wrist_camera() -> CameraConfig:
+    # A quarter of the pixels: the wrist camera looks from 0.2–0.5 m, where 424x240 suffices.
+    return CameraConfig(width=424, height=240)
+
+
+@dataclass
+class PerceptionConfig:
+    """The detector stand-in: cameras, decision threshold, timing and error model.
+
+    Noise acts on each reported 3-D point as an RGB-D sensor's error does: the point's image
+    coordinates get Gaussian ``pixel_noise_std`` [px] and its depth ``depth_noise_std`` [m];
+    a visible bunch goes unreported with probability ``miss_probability``.
+    """
+
+    head: CameraConfig = field(default_factory=CameraConfig)
+    left_wrist: CameraConfig = field(default_factory=_wrist_camera)
+    right_wrist: CameraConfig = field(default_factory=_wrist_camera)
+    renderer_name: str = "vtk"
+    confidence_threshold: float = 0.9  # Fig. 14: a peduncle counts only at >= 0.9
+    latency: float = 0.2  # s from taking the request to publishing its detections
+    period: float = 0.05  # s between checks for a new request
+    min_bunch_pixels: int = 30  # fewer visible berry pixels: the bunch is not detected
+    pixel_noise_std: float = 0.5
+    depth_noise_std: float = 0.003
+    miss_probability: float = 0.0
+    seed: int = 0
+
+    def validate(self) -> None:
+        if not 0.0 < self.confidence_threshold <= 1.0:
+            raise ValueError(
+                f"confidence_threshold: expected (0, 1], got {self.confidence_threshold}"
+            )
+        if self.latency < 0.0 or self.period <= 0.0:
+            raise ValueError(
+                f"latency, period: expected latency >= 0 and period > 0 s, "
+                f"got {self.latency}, {self.period}"
+            )
+        if self.min_bunch_pixels < 1:
+            raise ValueError(f"min_bunch_pixels: expected >= 1, got {self.min_bunch_pixels}")
+        if self.pixel_noise_std < 0.0 or self.depth_noise_std < 0.0:
+            raise ValueError("pixel_noise_std, depth_noise_std: expected >= 0")
+        if not 0.0 <= self.miss_probability <= 1.0:
+            raise ValueError(f"miss_probability: expected 0..1, got {self.miss_probability}")
+        for name in CAMERAS:
+            try:
+                getattr(self, name).validate()
+            except ValueError as e:
+                raise ValueError(f"{name}.{e}") from None
+
+    def camera(self, name: str) -> CameraConfig:
+        _check_camera(name)
+        return getattr(self, name)
+
+
+def _check_camera(name: str) -> None:
+    if name not in CAMERAS:
+        raise ValueError(f"camera: expected one of {CAMERAS}, got {name!r}")
+
+
+# --- Messages ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PerceptionRequest:
+    """Asks for one detection run on ``camera``; a run starts whenever the id changes (ids > 0)."""
+
+    request_id: int
+    camera: str
+
+    def __post_init__(self):
+        _check_camera(self.camera)
+        if int(self.request_id) != self.request_id or self.request_id <= 0:
+            raise ValueError(f"request_id: expected a positive integer, got {self.request_id!r}")
+
+
+def _frozen_point(p) -> np.ndarray | None:
+    if p is None:
+        return None
+    p = np.array(p, dtype=float).reshape(3)
+    p.setflags(write=False)
+    return p
+
+
+@dataclass(frozen=True, eq=False)
+class Detection:
+    """One detected bunch, in W [m].
+
+    ``p_W_peduncle`` is the estimated grasp/cut point (None when no peduncle pixel is visible);
+    ``confidence`` in [0, 1]; ``peduncle_found`` is confidence >= the configured threshold.
+    ``time`` is when the images were taken [s] (the detections are published ``latency`` later).
+    """
+
+    bunch: str
+    p_W_bunch: np.ndarray
+    p_W_peduncle: np.ndarray | None
+    confidence: float
+    camera: str
+    request_id: int
+    time: float
+    peduncle_found: bool
+
+    def __post_init__(self):
+        object.__setattr__(self, "p_W_bunch", _frozen_point(self.p_W_bunch))
+        object.__setattr__(self, "p_W_peduncle", _frozen_point(self.p_W_peduncle))
+
+    def __eq__(self, other):
+        if not isinstance(other, Detection):
+            return NotImplemented
+        for f in dataclasses.fields(self):
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+                if a is None or b is None or not np.array_equal(a, b):
+                    return False
+            elif a != b:
+                return False
+        return True
+
+    __hash__ = None
+
+
+@dataclass(frozen=True)
+class BunchLabels:
+    """The render labels (ints) of one bunch's peduncle and berries bodies."""
+
+    peduncle: int
+    berries: int
+
+
+# --- Cameras -------------------------------------------------------------------------------------
+
+
+def camera_info(config: CameraConfig) -> CameraInfo:
+    return CameraInfo(config.width, config.height, config.fov_y)
+
+
+def add_cameras(
+    builder: DiagramBuilder, station, config: PerceptionConfig | None = None
+) -> dict[str, RgbdSensor]:
+    """Adds a VTK renderer to ``station.scene_graph`` and an RgbdSensor per camera to ``builder``.
+
+    ``station`` (a :class:`canopies_drake.station.sim_station.Station`) must already be in
+    ``builder``; call this before creating any context. Each sensor B is welded to its optical
+    frame's body at the frame's fixed pose (so X_WB = X_WC) and reads the station's
+    ``query_object``. Returns {camera: sensor}, named ``camera_{camera}`` in the builder.
+    """
+    config = config or PerceptionConfig()
+    config.validate()
+    if station.diagram not in builder.GetSystems():
+        raise ValueError("add_cameras: add station.diagram to the builder first")
+    scene_graph, plant = station.scene_graph, station.plant
+    # SceneGraph accepts a renderer after its diagram is built; contexts made later contain it
+    # and it picks up every geometry already registered with the perception role.
+    if not scene_graph.HasRenderer(config.renderer_name):
+        scene_graph.AddRenderer(config.renderer_name, MakeRenderEngineVtk(RenderEngineVtkParams()))
+    sensors = {}
+    for name in CAMERAS:
+        cam = config.camera(name)
+        frame = plant.GetFrameByName(CAMERA_FRAMES[name], station.robot)
+        core = RenderCameraCore(
+            config.renderer_name,
+            camera_info(cam),
+            ClippingRange(cam.clipping_near, cam.clipping_far),
+            RigidTransform(),
+        )
+        sensor = builder.AddNamedSystem(
+            f"camera_{name}",
+            RgbdSensor(
+                plant.GetBodyFrameIdOrThrow(frame.body().index()),
+                frame.GetFixedPoseInBodyFrame(),
+                ColorRenderCamera(core, False),
+                DepthRenderCamera(core, DepthRange(cam.depth_min, cam.depth_max)),
+            ),
+        )
+        builder.Connect(
+            station.diagram.GetOutputPort("query_object"), sensor.query_object_input_port()
+        )
+        sensors[name] = sensor
+    return sensors
+
+
+def connect_cameras(builder: DiagramBuilder, sensors: dict[str, RgbdSensor], perception) -> None:
+    """Wires each sensor's label and depth images and pose into ``perception``'s inputs."""
+    for name, sensor in sensors.items():
+        builder.Connect(
+            sensor.label_image_output_port(), perception.GetInputPort(f"label_image_{name}")
+        )
+        builder.Connect(
+            sensor.depth_image_32F_output_port(), perception.GetInputPort(f"depth_image_{name}")
+        )
+        builder.Connect(
+            sensor.body_pose_in_world_output_port(), perception.GetInputPort(f"X_WC_{name}")
+        )
+
+
+def bunch_labels(station) -> dict[str, BunchLabels]:
+    """The render labels SceneGraph holds for each bunch's peduncle and berries visuals."""
+    plant, inspector = station.plant, station.scene_graph.model_inspector()
+
+    def label(body) -> int:
+        (geometry,) = plant.GetVisualGeometriesForBody(body)
+        properties = inspector.GetPerceptionProperties(geometry)
+        return int(properties.GetProperty("label", "id"))
+
+    return {
+        b.config.name: BunchLabels(
+            peduncle=label(plant.GetBodyByName("peduncle", b.model_instance)),
+            berries=label(plant.GetBodyByName("berries", b.model_instance)),
+        )
+        for b in station.bunches
+    }
+
+
+def add_perception(
+    builder: DiagramBuilder, station, config: PerceptionConfig | None = None
+) -> tuple["Perception", dict[str, RgbdSensor]]:
+    """:func:`add_cameras`, a :class:`Perception` for the station's bunches, and the wiring."""
+    config = config or PerceptionConfig()
+    sensors = add_cameras(builder, station, config)
+    perception = builder.AddNamedSystem("perception", Perception(bunch_labels(station), config))
+    connect_cameras(builder, sensors, perception)
+    return perception, sensors
+
+
+def aim_head_camera(plant, plant_context, robot_instance, p_W, iterations: int = 8) -> np.ndarray:
+    """Head [pan, tilt] (rad, within the joint limits) whose optical axis points at ``p_W``.
+
+    Starts from the context's head angles and corrects pan by the target's bearing right of the
+    axis and tilt by its bearing below it; the pan/tilt offsets of the camera make this a short
+    fixed-point iteration. ``plant_context`` is not modified.
+    """
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, plant.GetPositions(plant_context))
+    joints = [plant.GetJointByName(n, robot_instance) for n in ("head_pan", "head_tilt")]
+    frame = plant.GetFrameByName(CAMERA_FRAMES["head"], robot_instance)
+    q = np.array([j.get_angle(context) for j in joints])
+    lower = np.array([j.position_lower_limits()[0] for j in joints])
+    upper = np.array([j.position_upper_limits()[0] for j in joints])
+    for _ in range(iterations):
+        for j, angle in zip(joints, q, strict=True):
+            j.set_angle(context, angle)
+        x, y, z = frame.CalcPoseInWorld(context).inverse() @ np.asarray(p_W, float)
+        # Positive pan turns the camera left (−x_C); positive tilt pitches it down (+y_C).
+        q = np.clip(q + [-math.atan2(x, z), math.atan2(y, z)], lower, upper)
+    return q
+
+
+# --- The detector core (numpy only) --------------------------------------------------------------
+
+
+def expected_peduncle_pixels(info: CameraInfo, p_C, axis_C, radius=PEDUNCLE_RADIUS, length=None):
+    """Pixels an unoccluded cylinder (axis centre p_C, unit axis axis_C, in C) covers.
+
+    n = f_x f_y A_perp d / z³ with A_perp = 2 r L sin θ + π r² |cos θ|, θ between ray and axis.
+    """
+    length = PEDUNCLE_LENGTH if length is None else length
+    p_C = np.asarray(p_C, float)
+    d, z = np.linalg.norm(p_C), p_C[2]
+    if z <= 0.0:
+        return 0.0
+    cos_t = abs(float(np.dot(p_C / d, axis_C)))
+    sin_t = math.sqrt(max(0.0, 1.0 - cos_t**2))
+    area = 2 * radius * length * sin_t + math.pi * radius**2 * cos_t
+    return info.focal_x() * info.focal_y() * area * d / z**3
+
+
+def _back_project(info: CameraInfo, u, v, z) -> np.ndarray:
+    """Points in C (n x 3) of pixel columns u, rows v and depths z."""
+    x = (u - info.center_x()) * z / info.focal_x()
+    y = (v - info.center_y()) * z / info.focal_y()
+    return np.column_stack([x, y, z])
+
+
+def _noisy(info: CameraInfo, p_C, noise, config: PerceptionConfig) -> np.ndarray:
+    """p_C with its image coordinates and depth perturbed by the standard normals ``noise``."""
+    x, y, z = p_C
+    u = info.focal_x() * x / z + info.center_x() + config.pixel_noise_std * noise[0]
+    v = info.focal_y() * y / z + info.center_y() + config.pixel_noise_std * noise[1]
+    return _back_project(info, u, v, z + config.depth_noise_std * noise[2])[0]
+
+
+def _surface_to_centre(points_C: np.ndarray, offset: float) -> np.ndarray:
+    """Mean of visible surface points moved ``offset`` further along the mean ray."""
+    mean = points_C.mean(axis=0)
+    return mean + offset * mean / np.linalg.norm(mean)
+
+
+def detect_bunches(
+    label: np.ndarray,
+    depth: np.ndarray,
+    X_WC: RigidTransform,
+    info: CameraInfo,
+    labels: dict[str, BunchLabels],
+    config: PerceptionConfig,
+    *,
+    camera: str,
+    request_id: int,
+    time: float,
+) -> list[Detection]:
+    """Detections (sorted by bunch name) in one label image and depth image (both h x w).
+
+    Pure function of its arguments; the noise and misses are drawn from
+    ``default_rng([config.seed, request_id])``, three standard normals per point and one
+    uniform per bunch, in bunch-name order, whether or not a bunch is visible.
+    """
+    label = np.asarray(label).reshape(info.height(), info.width())
+    depth = np.asarray(depth, dtype=float).reshape(info.height(), info.width())
+    valid = np.isfinite(depth) & (depth > 0.0)
+    R_WC = X_WC.rotation().matrix()
+    axis_C = R_WC.T @ np.array([0.0, 0.0, 1.0])
+    rng = np.random.default_rng([config.seed, request_id])
+    detections = []
+    for name in sorted(labels):
+        miss = rng.uniform() < config.miss_probability
+        noise = rng.standard_normal((2, 3))
+        v_b, u_b = np.nonzero((label == labels[name].berries) & valid)
+        if miss or len(u_b) < config.min_bunch_pixels:
+            continue
+        berries_C = _back_project(info, u_b, v_b, depth[v_b, u_b])
+        p_C_bunch = _surface_to_centre(berries_C, 2 * _BERRY_RADIUS / 3)
+        v_p, u_p = np.nonzero((label == labels[name].peduncle) & valid)
+        p_W_peduncle, confidence = None, 0.0
+        if len(u_p) > 0:
+            stem_C = _back_project(info, u_p, v_p, depth[v_p, u_p])
+            p_C_stem = _surface_to_centre(stem_C, math.pi * PEDUNCLE_RADIUS / 4)
+            expected = expected_peduncle_pixels(info, p_C_stem, axis_C)
+            confidence = float(min(1.0, len(u_p) / expected)) if expected > 0 else 0.0
+            p_W_peduncle = X_WC @ _noisy(info, p_C_stem, noise[1], config)
+        detections.append(
+            Detection(
+                bunch=name,
+                p_W_bunch=X_WC @ _noisy(info, p_C_bunch, noise[0], config),
+                p_W_peduncle=p_W_peduncle,
+                confidence=confidence,
+                camera=camera,
+                request_id=request_id,
+                time=time,
+                peduncle_found=confidence >= config.confidence_threshold,
+            )
+        )
+    return detections
+
+
+# --- Systems -------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _State:
+    """The request/latency pipeline: last request taken, the run in flight, the published one."""
+
+    last_request_id: int = 0
+    pending: tuple = ()
+    pending_id: int = 0
+    release_time: float = math.inf
+    published: tuple = ()
+    published_id: int = 0
+
+
+class _RequestPipeline(LeafSystem):
+    """Shared ports and state: take a request, run ``_detect`` once, publish after the latency."""
+
+    def __init__(self, config: PerceptionConfig):
+        super().__init__()
+        config.validate()
+        self._config = config
+        self._request = self.DeclareAbstractInputPort(
+            "perception_request", AbstractValue.Make(PerceptionRequest(1, "head"))
+        )
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(_State()))
+        ticket = {self.abstract_state_ticket(self._state_index)}
+        self.DeclareAbstractOutputPort(
+            "detections", lambda: AbstractValue.Make([]), self._calc_detections, ticket
+        )
+        self.DeclareVectorOutputPort(
+            "detections_request_id", 1, self._calc_request_id, prerequisites_of_calc=ticket
+        )
+        self.DeclarePeriodicUnrestrictedUpdateEvent(config.period, 0.0, self._update)
+
+    def _detect(self, context, request: PerceptionRequest) -> list[Detection]:
+        raise NotImplementedError
+
+    def _update(self, context, state):
+        s = context.get_abstract_state(self._state_index).get_value()
+        t = context.get_time()
+        if self._request.HasValue(context):
+            request = self._request.Eval(context)
+            if request.request_id != s.last_request_id:
+                # A newer request supersedes a run still in flight.
+                s = dataclasses.replace(
+                    s,
+                    last_request_id=request.request_id,
+                    pending=tuple(self._detect(context, request)),
+                    pending_id=request.request_id,
+                    release_time=t + self._config.latency,
+                )
+        if s.pending_id and t >= s.release_time - _TIME_EPS:
+            s = dataclasses.replace(
+                s,
+                pending=(),
+                pending_id=0,
+                release_time=math.inf,
+                published=s.pending,
+                published_id=s.pending_id,
+            )
+        state.get_mutable_abstract_state(self._state_index).set_value(s)
+
+    def _calc_detections(self, context, output):
+        s = context.get_abstract_state(self._state_index).get_value()
+        output.set_value(list(s.published))
+
+    def _calc_request_id(self, context, output):
+        s = context.get_abstract_state(self._state_index).get_value()
+        output.SetAtIndex(0, s.published_id)
+
+
+class Perception(_RequestPipeline):
+    """Detects bunches and peduncles in the rendered images of the requested camera.
+
+    .. code-block:: yaml
+
+        name: perception
+        input_ports:
+        - perception_request          # abstract PerceptionRequest
+        - label_image_head            # ImageLabel16I, from the camera's RgbdSensor
+        - depth_image_head            # ImageDepth32F [m]
+        - X_WC_head                   # RigidTransform, the sensor's body_pose_in_world
+        - label_image_left_wrist
+        - depth_image_left_wrist
+        - X_WC_left_wrist
+        - label_image_right_wrist
+        - depth_image_right_wrist
+        - X_WC_right_wrist
+        output_ports:
+        - detections                  # abstract list[Detection] of the last published request
+        - detections_request_id       # 1: its request id, 0 before the first
+
+    Every ``config.period`` s it checks ``perception_request``; on a new id it evaluates that
+    camera's images (the only time they are rendered), runs :func:`detect_bunches` and publishes
+    the result at the first check ``config.latency`` s or more later. The outputs depend on the
+    state only. ``labels`` maps bunch names to their render labels (:func:`bunch_labels`).
+    """
+
+    def __init__(self, labels: dict[str, BunchLabels], config: PerceptionConfig | None = None):
+        config = config or PerceptionConfig()
+        super().__init__(config)
+        self._labels = dict(labels)
+        self._info = {name: camera_info(config.camera(name)) for name in CAMERAS}
+        self._images = {
+            name: (
+                self.DeclareAbstractInputPort(
+                    f"label_image_{name}", AbstractValue.Make(ImageLabel16I())
+                ),
+                self.DeclareAbstractInputPort(
+                    f"depth_image_{name}", AbstractValue.Make(ImageDepth32F())
+                ),
+                self.DeclareAbstractInputPort(f"X_WC_{name}", AbstractValue.Make(RigidTransform())),
+            )
+            for name in CAMERAS
+        }
+
+    def _detect(self, context, request: PerceptionRequest) -> list[Detection]:
+        ports = self._images[request.camera]
+        if not all(port.HasValue(context) for port in ports):
+            raise RuntimeError(f"perception: camera {request.camera!r} requested, not connected")
+        label, depth, X_WC = (port.Eval(context) for port in ports)
+        info = self._info[request.camera]
+        if (label.width(), label.height()) != (info.width(), info.height()):
+            raise RuntimeError(
+                f"perception: {request.camera} image is {label.width()}x{label.height()}, "
+                f"config says {info.width()}x{info.height()}"
+            )
+        return detect_bunches(
+            label.data[:, :, 0],
+            depth.data[:, :, 0],
+            X_WC,
+            info,
+            self._labels,
+            self._config,
+            camera=request.camera,
+            request_id=request.request_id,
+            time=context.get_time(),
+        )
+
+
+@dataclass(frozen=True)
+class ScriptedBunch:
+    """What the scripted detector reports for one bunch: peduncle point G (W, m), confidence,
+    and the bunch point (default: the berries' centre below G in the vineyard's geometry)."""
+
+    p_W_peduncle: tuple | None
+    confidence: float
+    p_W_bunch: tuple | None = None
+
+    def __post_init__(self):
+        if self.p_W_peduncle is None and self.p_W_bunch is None:
+            raise ValueError("ScriptedBunch: give p_W_bunch when p_W_peduncle is None")
+        if not 0.0 <= self.confidence <= 1.0:
+            raise ValueError(f"ScriptedBunch.confidence: expected 0..1, got {self.confidence}")
+
+
+def _berries_below(p_W_peduncle) -> np.ndarray:
+    # G is halfway down the peduncle; the berries' centre is a further L/2 + c below it.
+    return np.asarray(p_W_peduncle, float) - [0.0, 0.0, PEDUNCLE_LENGTH / 2 + BERRY_RADII[2]]
+
+
+class ScriptedPerception(_RequestPipeline):
+    """Returns a scripted table instead of rendering: fast, exact and deterministic, for tests.
+
+    .. code-block:: yaml
+
+        name: scripted_perception
+        input_ports:
+        - perception_request          # abstract PerceptionRequest
+        output_ports:
+        - detections                  # abstract list[Detection]
+        - detections_request_id       # 1
+
+    ``table`` is {camera: {bunch: ScriptedBunch or (p_W_peduncle, confidence)}}; a camera or
+    bunch missing from it sees nothing. The request/latency timing is :class:`Perception`'s;
+    the noise and miss settings of ``config`` are not applied (the table is the result).
+    """
+
+    def __init__(self, table: dict, config: PerceptionConfig | None = None):
+        config = config or PerceptionConfig()
+        super().__init__(config)
+        self._table = {}
+        for camera, bunches in table.items():
+            _check_camera(camera)
+            self._table[camera] = {
+                name: entry if isinstance(entry, ScriptedBunch) else ScriptedBunch(*entry)
+                for name, entry in bunches.items()
+            }
+
+    @classmethod
+    def from_bunches(
+        cls,
+        bunches,
+        config: PerceptionConfig | None = None,
+        *,
+        visible_confidence: float = 0.97,
+        occluded_confidence: float = 0.3,
+        cameras=CAMERAS,
+    ) -> "ScriptedPerception":
+        """Every camera sees every bunch (``BunchConfig``s) at its true grasp point; an
+        ``occluded`` bunch's peduncle gets ``occluded_confidence``, the others
+        ``visible_confidence``."""
+        row = {
+            b.name: ScriptedBunch(
+                tuple(np.add(b.peduncle_top, P_PG)),
+                occluded_confidence if b.occluded else visible_confidence,
+            )
+            for b in bunches
+        }
+        return cls({camera: dict(row) for camera in cameras}, config)
+
+    def _detect(self, context, request: PerceptionRequest) -> list[Detection]:
+        rows = self._table.get(request.camera, {})
+        threshold = self._config.confidence_threshold
+        return [
+            Detection(
+                bunch=name,
+                p_W_bunch=(_berries_below(e.p_W_peduncle) if e.p_W_bunch is None else e.p_W_bunch),
+                p_W_peduncle=e.p_W_peduncle,
+                confidence=float(e.confidence),
+                camera=request.camera,
+                request_id=request.request_id,
+                time=context.get_time(),
+                peduncle_found=e.confidence >= threshold,
+            )
+            for name, e in sorted(rows.items())
+        ]
