@@ -1,0 +1,233 @@
+"""The whole architecture of Figure 2 as one Drake Diagram, built from a scenario.
+
+:func:`build_harvest_diagram` reads top to bottom: the station (simulated, or any system with
+the same ports, e.g. :func:`canopies_drake.station.hardware.make_hardware_interface`),
+measured tool poses, perception, trajectory generation, the wrist F/T filters, the HQP
+controller, the harvest FSM, the simulated operator, the speaker, and the loggers. Every layer
+is its own named System, so ``diagram.GetGraphvizString()`` draws Figure 2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
+
+from canopies_drake.ft_filter import ContactThresholds, FTFilterConfig, PayloadEstimate
+from canopies_drake.hqp.tasks import rotation_to_quaternion
+from canopies_drake.joint_order import SIDES
+from canopies_drake.kinematics import RobotKinematics
+from canopies_drake.scenarios import RobotConfig, Scenario, resolve
+from canopies_drake.station.sim_station import Station, home_positions, make_simulated_station
+from canopies_drake.station.vineyard import P_PG
+from canopies_drake.systems.end_effectors import EndEffectorPoses
+from canopies_drake.systems.ft_filter import WristFTFilter
+from canopies_drake.systems.harvest_fsm import HarvestFSM, Speaker
+from canopies_drake.systems.hqp_controller import HQPControllerSystem
+from canopies_drake.systems.human_operator import HumanOperator, OperatorConfig
+from canopies_drake.systems.perception import PerceptionConfig, ScriptedPerception, add_perception
+from canopies_drake.systems.trajectory_generator import TrajectoryGenerator
+
+#: Sample period of the loggers [s].
+LOG_PERIOD = 0.01
+
+
+@dataclass
+class HarvestDiagram:
+    diagram: Diagram
+    station: Station
+    systems: dict
+    loggers: dict[str, VectorLogSink]
+    visualizer: MeshcatVisualizer | None
+
+
+class TruePeduncle(LeafSystem):
+    """Ground truth for the simulated operator: the grasp point G (W) of the bunch the FSM is
+    working on (the operator sees the real peduncle; the robot does not)."""
+
+    def __init__(self, bunches):
+        super().__init__()
+        self._points = {b.name: np.add(b.peduncle_top, P_PG) for b in bunches}
+        self._bunch = self.DeclareAbstractInputPort("bunch", AbstractValue.Make(""))
+        self.DeclareVectorOutputPort("target_W", 3, self._calc)
+
+    def _calc(self, context, out):
+        out.SetFromVector(self._points.get(self._bunch.Eval(context), np.zeros(3)))
+
+
+def nominal_payload(plant: MultibodyPlant, robot_instance, side: str) -> PayloadEstimate:
+    """The tool's mass and centre of mass in the sensor frame S from the model (no bias): what
+    identification finds on a bias-free sensor (``identify_payload_in_simulation`` fits it)."""
+    context = plant.CreateDefaultContext()
+    S = plant.GetBodyByName(f"{side}_tool_link", robot_instance)
+    bodies = [S.index()] + [
+        plant.GetBodyByName(f"{side}_{n}_link", robot_instance).index()
+        for n in ("gripper_finger_a", "gripper_finger_b", "cutter")
+    ]
+    M = plant.CalcSpatialInertia(context, S.body_frame(), bodies)
+    return PayloadEstimate(M.get_mass(), M.get_com(), np.zeros(3), np.zeros(3))
+
+
+def noise_thresholds(scenario: Scenario, config: FTFilterConfig) -> ContactThresholds:
+    """Contact thresholds from the sensor's configured white noise (k σ + floor per axis)."""
+    ft = scenario.station.wrist_ft
+    std = np.array([ft.force_noise_std] * 3 + [ft.torque_noise_std] * 3)
+    floor = np.array([config.force_floor] * 3 + [config.torque_floor] * 3)
+    return ContactThresholds(np.zeros(6), std, config.threshold_sigma * std + floor)
+
+
+def home_tcp_in_base(robot: RobotConfig) -> dict:
+    """Each side's home TCP pose (p, quaternion wxyz) in the base frame B (base at origin)."""
+    state = RobotKinematics(robot).compute(home_positions(robot))
+    return {
+        s: (state.frames[f"{s}_tcp"].p_W, rotation_to_quaternion(state.frames[f"{s}_tcp"].R_W))
+        for s in SIDES
+    }
+
+
+def build_harvest_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> HarvestDiagram:
+    """The full diagram for ``scenario`` with the simulated station."""
+    robot, controller = resolve(scenario)
+    builder = DiagramBuilder()
+    station = make_simulated_station(scenario, robot)
+    S = builder.AddNamedSystem("station", station.diagram)
+    home = home_positions(robot, scenario.initial_base_pose)
+    q = S.GetOutputPort("joint_position_measured")
+
+    ee = builder.AddNamedSystem("end_effector_poses", EndEffectorPoses(robot))
+    builder.Connect(q, ee.GetInputPort("joint_position_measured"))
+
+    if scenario.perception == "rendered":
+        perception, _ = add_perception(builder, station, PerceptionConfig())
+    else:
+        perception = builder.AddNamedSystem(
+            "perception", ScriptedPerception.from_bunches(scenario.vineyard.bunches)
+        )
+
+    trajectory = builder.AddNamedSystem(
+        "trajectory_generator", TrajectoryGenerator(period=controller.period)
+    )
+    ft_config = FTFilterConfig()
+    filters = {}
+    for s in SIDES:
+        f = filters[s] = builder.AddNamedSystem(
+            f"ft_filter_{s}",
+            WristFTFilter(
+                robot,
+                s,
+                nominal_payload(station.plant, station.robot, s),
+                noise_thresholds(scenario, ft_config),
+                ft_config,
+            ),
+        )
+        builder.Connect(S.GetOutputPort(f"wrench_S_{s}"), f.GetInputPort("wrench_S"))
+        builder.Connect(q, f.GetInputPort("joint_position_measured"))
+
+    ctrl = builder.AddNamedSystem(
+        "hqp_controller",
+        HQPControllerSystem(robot, controller, home, scenario.hierarchy, scenario.velocity_scale),
+    )
+    builder.Connect(q, ctrl.GetInputPort("joint_position_measured"))
+    builder.Connect(
+        ctrl.GetOutputPort("joint_velocity_command"), S.GetInputPort("joint_velocity_command")
+    )
+
+    fsm = builder.AddNamedSystem(
+        "harvest_fsm",
+        HarvestFSM(scenario.harvest, home_tcp_in_base(robot), [-0.25, 0.0, 1.0], period=0.02),
+    )
+    builder.Connect(q, fsm.GetInputPort("joint_position_measured"))
+    builder.Connect(
+        fsm.GetOutputPort("perception_request"), perception.GetInputPort("perception_request")
+    )
+    builder.Connect(perception.GetOutputPort("detections"), fsm.GetInputPort("detections"))
+    builder.Connect(
+        perception.GetOutputPort("detections_request_id"), fsm.GetInputPort("detections_request_id")
+    )
+    builder.Connect(
+        fsm.GetOutputPort("head_position_command"), S.GetInputPort("head_position_command")
+    )
+    builder.Connect(fsm.GetOutputPort("mode"), ctrl.GetInputPort("mode"))
+
+    operator = builder.AddNamedSystem("human_operator", HumanOperator(OperatorConfig()))
+    truth = builder.AddNamedSystem("true_peduncle", TruePeduncle(scenario.vineyard.bunches))
+    builder.Connect(fsm.GetOutputPort("bunch"), truth.GetInputPort("bunch"))
+    builder.Connect(fsm.GetOutputPort("help_request"), operator.GetInputPort("help_request"))
+    speaker = builder.AddNamedSystem("speaker", Speaker())
+    builder.Connect(fsm.GetOutputPort("help_request"), speaker.GetInputPort("help_request"))
+
+    for s in SIDES:
+        X = ee.GetOutputPort(f"X_WE_measured_{s}")
+        builder.Connect(X, trajectory.GetInputPort(f"X_WE_measured_{s}"))
+        builder.Connect(X, fsm.GetInputPort(f"X_WE_measured_{s}"))
+        builder.Connect(X, operator.GetInputPort(f"X_WE_measured_{s}"))
+        builder.Connect(truth.GetOutputPort("target_W"), operator.GetInputPort(f"target_W_{s}"))
+        builder.Connect(fsm.GetOutputPort(f"goal_{s}"), trajectory.GetInputPort(f"goal_{s}"))
+        for n in ("pose_desired", "V_WE_desired", "A_WE_desired"):
+            builder.Connect(trajectory.GetOutputPort(f"{n}_{s}"), ctrl.GetInputPort(f"{n}_{s}"))
+        builder.Connect(
+            trajectory.GetOutputPort(f"segment_done_{s}"), fsm.GetInputPort(f"segment_done_{s}")
+        )
+        builder.Connect(
+            filters[s].GetOutputPort("wrench_W_external"),
+            ctrl.GetInputPort(f"wrench_W_external_{s}"),
+        )
+        builder.Connect(filters[s].GetOutputPort("contact"), fsm.GetInputPort(f"contact_{s}"))
+        builder.Connect(
+            fsm.GetOutputPort(f"payload_mass_added_{s}"),
+            filters[s].GetInputPort("payload_mass_added"),
+        )
+        builder.Connect(fsm.GetOutputPort(f"tool_command_{s}"), S.GetInputPort(f"tool_command_{s}"))
+        builder.Connect(
+            operator.GetOutputPort(f"wrench_external_W_{s}"),
+            S.GetInputPort(f"wrench_external_W_{s}"),
+        )
+
+    systems = {
+        "station": S,
+        "end_effector_poses": ee,
+        "perception": perception,
+        "trajectory_generator": trajectory,
+        "hqp_controller": ctrl,
+        "harvest_fsm": fsm,
+        "human_operator": operator,
+        **{f"ft_filter_{s}": filters[s] for s in SIDES},
+    }
+    logs = {
+        "joint_position_measured": q,
+        "joint_velocity_measured": S.GetOutputPort("joint_velocity_measured"),
+        "joint_velocity_command": ctrl.GetOutputPort("joint_velocity_command"),
+        "cbf_values": ctrl.GetOutputPort("cbf_values"),
+        "level_violations": ctrl.GetOutputPort("level_violations"),
+        "solver_status": ctrl.GetOutputPort("solver_status"),
+        "fsm_phase": fsm.GetOutputPort("fsm_phase"),
+        "mode": fsm.GetOutputPort("mode"),
+        "bunch_status": S.GetOutputPort("bunch_status"),
+    }
+    for s in SIDES:
+        logs[f"wrench_S_{s}"] = S.GetOutputPort(f"wrench_S_{s}")
+        logs[f"wrench_W_external_{s}"] = filters[s].GetOutputPort("wrench_W_external")
+        logs[f"contact_{s}"] = filters[s].GetOutputPort("contact")
+        logs[f"pose_measured_{s}"] = ee.GetOutputPort(f"pose_measured_{s}")
+        logs[f"pose_desired_{s}"] = trajectory.GetOutputPort(f"pose_desired_{s}")
+        logs[f"operator_wrench_{s}"] = operator.GetOutputPort(f"wrench_external_W_{s}")
+    loggers = {name: LogVectorOutput(port, builder, LOG_PERIOD) for name, port in logs.items()}
+
+    visualizer = None
+    if meshcat is not None:
+        visualizer = MeshcatVisualizer.AddToBuilder(
+            builder,
+            S.GetOutputPort("query_object"),
+            meshcat,
+            MeshcatVisualizerParams(
+                role=Role.kIllustration, publish_period=1 / scenario.recording_fps
+            ),
+        )
+    diagram = builder.Build()
+    diagram.set_name("canopies_harvest")
+    return HarvestDiagram(diagram, station, systems, loggers, visualizer)

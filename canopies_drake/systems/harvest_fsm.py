@@ -1,0 +1,490 @@
+"""The high-level layer (Section 5.2, Figure 3): the harvesting finite-state machine.
+
+Autonomous branch: detect with the head camera; if a peduncle is found (confidence >= 0.9),
+pre-grasp, grasp, close the gripper, cut, retract, pre-release over the box, release, open,
+home, next bunch. Semi-autonomous branch: if the head camera sees the bunch but not its
+peduncle, move the arm to a viewing pose in front of the bunch and retry with the wrist camera;
+if that fails too, ask the human (an event, spoken through ``espeak-ng`` by
+:class:`Speaker` when installed), switch that arm to guided mode (hand-guiding, K_p = 0),
+and once contact has been seen and then no contact has lasted ``no_contact_time`` (3 s),
+take the tool's current pose as the grasp pose and continue autonomously from the gripper
+closing on.
+
+Every transition is an :class:`Event` with a time stamp, kept in the context's state and
+available on the ``events`` output. Timeouts have defined outcomes: a perception request that
+gets no answer, a motion that does not finish, or a guided phase that never ends abandons the
+bunch (event ``*_timeout``, bunch marked failed) and sends the arm home; with no bunch left to
+try the machine ends in ``done``.
+
+Grasp geometry: the tool approaches the peduncle horizontally, along the horizontal direction
+from the torso axis to the bunch, fingers opening along the row (TCP x horizontal), so they
+close around the hanging peduncle; the pre-grasp pose backs off ``pre_grasp_distance`` along
+that approach. The bunch is carried in the same orientation, so it keeps hanging.
+
+.. code-block:: yaml
+
+    name: harvest_fsm
+    input_ports:
+    - joint_position_measured       # 19 (base pose for the box and home)
+    - X_WE_measured_left            # RigidTransform
+    - X_WE_measured_right
+    - segment_done_left             # 2: [done, request id] from the trajectory generator
+    - segment_done_right
+    - detections                    # list[Detection]
+    - detections_request_id         # 1
+    - contact_left                  # 1 (F/T filter)
+    - contact_right
+    output_ports:
+    - goal_left                     # TrajectoryRequest
+    - goal_right
+    - mode                          # 2: per arm, 0 autonomous, 1 guided
+    - tool_command_left             # 2: gripper closure, cutter closure
+    - tool_command_right
+    - head_position_command         # 2
+    - perception_request            # PerceptionRequest
+    - help_request                  # 2: [requested, side index]
+    - payload_mass_added_left       # 4: [mass (NaN: weigh it), p_T]
+    - payload_mass_added_right
+    - fsm_phase                     # 2: [phase code, side index]
+    - bunch                         # str: the bunch being worked on
+    - events                        # tuple[Event, ...]
+"""
+
+import dataclasses
+import enum
+import math
+import shutil
+import subprocess
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.common.eigen_geometry import Quaternion
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.systems.framework import LeafSystem
+
+from canopies_drake.hqp.tasks import rotation_to_quaternion
+from canopies_drake.joint_order import SIDES
+from canopies_drake.scenarios import HarvestConfig
+from canopies_drake.systems.perception import Detection, PerceptionRequest
+from canopies_drake.trajectory import TrajectoryRequest
+
+
+class Phase(enum.IntEnum):
+    DETECT_HEAD = 0
+    MOVE_TO_VIEW = 1
+    DETECT_WRIST = 2
+    ASK_HUMAN = 3
+    GUIDED = 4
+    PRE_GRASP = 5
+    GRASP = 6
+    CLOSE_GRIPPER = 7
+    CUT = 8
+    PRE_RELEASE = 9
+    RELEASE = 10
+    OPEN_GRIPPER = 11
+    HOME = 12
+    DONE = 13
+
+
+@dataclass(frozen=True)
+class Event:
+    """One FSM event: ``kind`` (``transition``, ``help_request``, ``grasp``, ``cut``,
+    ``release``, ``*_timeout`` ...), the phase entered, and details."""
+
+    time: float
+    kind: str
+    phase: str
+    side: str = ""
+    bunch: str = ""
+    detail: tuple = ()
+
+    def as_dict(self) -> dict:
+        return {
+            "time": self.time,
+            "kind": self.kind,
+            "phase": self.phase,
+            "side": self.side,
+            "bunch": self.bunch,
+            **dict(self.detail),
+        }
+
+
+@dataclass(frozen=True)
+class _State:
+    phase: Phase = Phase.DETECT_HEAD
+    since: float = 0.0
+    side: str = "left"
+    bunch: str = ""
+    grasp: tuple | None = None  # (p (3), quat (4)) of the TCP at the grasp
+    perception_id: int = 0
+    goal_ids: tuple = (0, 0)
+    goals: tuple = (None, None)  # the TrajectoryRequest last sent per side
+    waiting_id: int = 0  # the goal id whose completion the phase waits for
+    tools: tuple = ((0.0, 0.0), (0.0, 0.0))
+    modes: tuple = (0.0, 0.0)
+    help: bool = False
+    contact_seen: bool = False
+    no_contact_since: float = -1.0
+    payloads: tuple = ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
+    finished: tuple = ()  # bunches harvested or given up
+    events: tuple = ()
+
+
+def approach_pose(p_target: np.ndarray, p_torso: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """TCP orientation (quaternion wxyz) approaching ``p_target`` horizontally from the torso
+    axis, and that approach direction (z of the TCP, unit, in W)."""
+    d = np.asarray(p_target, float)[:2] - np.asarray(p_torso, float)[:2]
+    z = np.array([d[0], d[1], 0.0]) / max(np.linalg.norm(d), 1e-9)
+    x = np.array([z[1], -z[0], 0.0])  # horizontal, across the approach: along the row
+    y = np.cross(z, x)
+    R = np.column_stack((x, y, z))
+    return rotation_to_quaternion(R), z
+
+
+class HarvestFSM(LeafSystem):
+    """The harvest state machine; see the module docstring.
+
+    ``home_tcp_B`` maps each side to its home TCP pose (p (3), quat (4)) in the base frame B;
+    ``torso_B`` is a point on the torso axis in B (the approach origin).
+    """
+
+    def __init__(self, config: HarvestConfig, home_tcp_B: dict, torso_B, period: float = 0.02):
+        super().__init__()
+        self._config = config
+        self._home_B = home_tcp_B
+        self._torso_B = np.asarray(torso_B, float)
+        self._q = self.DeclareVectorInputPort("joint_position_measured", 19)
+        self._X = {
+            s: self.DeclareAbstractInputPort(
+                f"X_WE_measured_{s}", AbstractValue.Make(RigidTransform())
+            )
+            for s in SIDES
+        }
+        self._done = {s: self.DeclareVectorInputPort(f"segment_done_{s}", 2) for s in SIDES}
+        self._detections = self.DeclareAbstractInputPort(
+            "detections",
+            AbstractValue.Make([Detection("", np.zeros(3), None, 0.0, "", 0, 0.0, False)]),
+        )
+        self._detections_id = self.DeclareVectorInputPort("detections_request_id", 1)
+        self._contact = {s: self.DeclareVectorInputPort(f"contact_{s}", 1) for s in SIDES}
+        self._state = self.DeclareAbstractState(AbstractValue.Make(_State()))
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+        for i, s in enumerate(SIDES):
+            self.DeclareAbstractOutputPort(
+                f"goal_{s}",
+                lambda: AbstractValue.Make(TrajectoryRequest()),
+                lambda c, out, i=i: out.set_value(self._get(c).goals[i] or TrajectoryRequest()),
+            )
+            self.DeclareVectorOutputPort(
+                f"tool_command_{s}", 2, lambda c, out, i=i: out.SetFromVector(self._get(c).tools[i])
+            )
+            self.DeclareVectorOutputPort(
+                f"payload_mass_added_{s}",
+                4,
+                lambda c, out, i=i: out.SetFromVector(self._get(c).payloads[i]),
+            )
+        self.DeclareVectorOutputPort(
+            "mode", 2, lambda c, out: out.SetFromVector(self._get(c).modes)
+        )
+        self.DeclareVectorOutputPort(
+            "head_position_command", 2, lambda c, out: out.SetFromVector(config.head_position)
+        )
+        self.DeclareAbstractOutputPort(
+            "perception_request",
+            lambda: AbstractValue.Make(PerceptionRequest(1, "head")),
+            self._calc_request,
+        )
+        self.DeclareVectorOutputPort(
+            "help_request",
+            2,
+            lambda c, out: out.SetFromVector(
+                [float(self._get(c).help), float(SIDES.index(self._get(c).side))]
+            ),
+        )
+        self.DeclareVectorOutputPort(
+            "fsm_phase",
+            2,
+            lambda c, out: out.SetFromVector(
+                [float(self._get(c).phase), float(SIDES.index(self._get(c).side))]
+            ),
+        )
+        self.DeclareAbstractOutputPort(
+            "bunch",
+            lambda: AbstractValue.Make(""),
+            lambda c, out: out.set_value(self._get(c).bunch),
+        )
+        self.DeclareAbstractOutputPort(
+            "events",
+            lambda: AbstractValue.Make(()),
+            lambda c, out: out.set_value(self._get(c).events),
+        )
+
+    # -- helpers --------------------------------------------------------------------------
+    def _get(self, context) -> _State:
+        return context.get_abstract_state(int(self._state)).get_value()
+
+    def _calc_request(self, context, out):
+        s = self._get(context)
+        camera = "head" if s.phase <= Phase.MOVE_TO_VIEW else f"{s.side}_wrist"
+        # Ids start at 1 (the initialization event's head request).
+        out.set_value(PerceptionRequest(max(s.perception_id, 1), camera))
+
+    def _base(self, context) -> RigidTransform:
+        x, y, yaw = self._q.Eval(context)[:3]
+        return RigidTransform(RollPitchYaw(0, 0, yaw), [x, y, 0.0])
+
+    def _enter(
+        self, s: _State, t: float, phase: Phase, kind: str = "transition", **changes
+    ) -> _State:
+        detail = tuple(changes.pop("detail", {}).items())
+        s = dataclasses.replace(s, phase=phase, since=t, **changes)
+        event = Event(t, kind, phase.name.lower(), s.side, s.bunch, detail)
+        return dataclasses.replace(s, events=s.events + (event,))
+
+    def _move(self, s: _State, side: str, waypoints, *, from_measured=False) -> _State:
+        i = SIDES.index(side)
+        ids = list(s.goal_ids)
+        ids[i] += 1
+        goals = list(s.goals)
+        goals[i] = TrajectoryRequest(ids[i], list(waypoints), from_measured=from_measured)
+        return dataclasses.replace(s, goal_ids=tuple(ids), goals=tuple(goals), waiting_id=ids[i])
+
+    def _motion_done(self, context, s: _State) -> bool:
+        done, rid = self._done[s.side].Eval(context)
+        return done > 0.5 and int(rid) == s.waiting_id
+
+    def _set_tool(self, s: _State, grip=None, cut=None) -> _State:
+        i = SIDES.index(s.side)
+        tools = list(s.tools)
+        g, c = tools[i]
+        tools[i] = (g if grip is None else grip, c if cut is None else cut)
+        return dataclasses.replace(s, tools=tuple(tools))
+
+    def _set_mode(self, s: _State, guided: bool) -> _State:
+        modes = list(s.modes)
+        modes[SIDES.index(s.side)] = 1.0 if guided else 0.0
+        return dataclasses.replace(s, modes=tuple(modes))
+
+    def _set_payload(self, s: _State, value) -> _State:
+        payloads = list(s.payloads)
+        payloads[SIDES.index(s.side)] = tuple(value)
+        return dataclasses.replace(s, payloads=tuple(payloads))
+
+    def _request_perception(self, s: _State) -> _State:
+        return dataclasses.replace(s, perception_id=s.perception_id + 1)
+
+    def _answer(self, context, s: _State):
+        """The detections answering the pending perception request, or None."""
+        if int(self._detections_id.Eval(context)[0]) != s.perception_id:
+            return None
+        return [d for d in self._detections.Eval(context) if d.request_id == s.perception_id]
+
+    def _abandon(self, context, s: _State, t: float, kind: str) -> _State:
+        s = dataclasses.replace(s, finished=s.finished + (s.bunch,), help=False)
+        s = self._set_mode(s, False)
+        s = self._set_tool(s, grip=0.0, cut=0.0)
+        s = self._set_payload(s, (0.0, 0.0, 0.0, 0.0))
+        s = self._move(s, s.side, [self._home_W(context, s.side)], from_measured=True)
+        return self._enter(s, t, Phase.HOME, kind)
+
+    def _home_W(self, context, side):
+        p_B, q_B = self._home_B[side]
+        X_WB = self._base(context)
+        return X_WB @ np.asarray(p_B), self._rotate(X_WB, q_B)
+
+    @staticmethod
+    def _rotate(X_WB: RigidTransform, quat_B) -> np.ndarray:
+        R = X_WB.rotation() @ RotationMatrix(Quaternion(np.asarray(quat_B, float)))
+        return rotation_to_quaternion(R.matrix())
+
+    def _grasp_poses(self, context, p_peduncle):
+        torso_W = self._base(context) @ self._torso_B
+        quat, z = approach_pose(p_peduncle, torso_W)
+        p = np.asarray(p_peduncle, float)
+        return (p - self._config.pre_grasp_distance * z, quat), (p, quat)
+
+    # -- events ---------------------------------------------------------------------------
+    def _initialize(self, context, state):
+        s = self._request_perception(_State())
+        s = self._enter(s, context.get_time(), Phase.DETECT_HEAD)
+        state.get_mutable_abstract_state(int(self._state)).set_value(s)
+
+    def _update(self, context, state):
+        s = self._get(context)
+        t = context.get_time()
+        s = self._step(context, s, t)
+        state.get_mutable_abstract_state(int(self._state)).set_value(s)
+
+    def _step(self, context, s: _State, t: float) -> _State:
+        c = self._config
+        elapsed = t - s.since
+        phase = s.phase
+        motion_phases = (
+            Phase.MOVE_TO_VIEW,
+            Phase.PRE_GRASP,
+            Phase.GRASP,
+            Phase.PRE_RELEASE,
+            Phase.RELEASE,
+            Phase.HOME,
+        )
+        if phase in motion_phases and elapsed > c.motion_timeout:
+            if phase == Phase.HOME:
+                return self._enter(s, t, Phase.DONE, "motion_timeout")
+            return self._abandon(context, s, t, "motion_timeout")
+
+        if phase in (Phase.DETECT_HEAD, Phase.DETECT_WRIST):
+            answer = self._answer(context, s)
+            if answer is None:
+                if elapsed > c.perception_timeout:
+                    if phase == Phase.DETECT_HEAD:
+                        return self._enter(s, t, Phase.DONE, "perception_timeout")
+                    return self._abandon(context, s, t, "perception_timeout")
+                return s
+            if phase == Phase.DETECT_HEAD:
+                return self._choose_bunch(context, s, t, answer)
+            found = [d for d in answer if d.bunch == s.bunch and d.peduncle_found]
+            if found:
+                return self._start_grasp(context, s, t, found[0], "wrist")
+            s = dataclasses.replace(s, help=True, contact_seen=False, no_contact_since=-1.0)
+            s = self._enter(
+                s,
+                t,
+                Phase.ASK_HUMAN,
+                "help_request",
+                detail={"reason": "peduncle not found by the head or wrist camera"},
+            )
+            s = self._set_mode(s, True)
+            return self._enter(s, t, Phase.GUIDED)
+
+        if phase == Phase.GUIDED:
+            contact = self._contact[s.side].Eval(context)[0] > 0.5
+            if contact:
+                return dataclasses.replace(s, contact_seen=True, no_contact_since=-1.0)
+            if not s.contact_seen:
+                if elapsed > c.guided_timeout:
+                    return self._abandon(context, s, t, "guided_timeout")
+                return s
+            since = s.no_contact_since if s.no_contact_since >= 0 else t
+            s = dataclasses.replace(s, no_contact_since=since)
+            if t - since < c.no_contact_time:
+                return s
+            X = self._X[s.side].Eval(context)
+            grasp = (X.translation().copy(), rotation_to_quaternion(X.rotation().matrix()))
+            s = dataclasses.replace(s, grasp=grasp, help=False)
+            s = self._set_mode(s, False)
+            s = self._move(s, s.side, [grasp], from_measured=True)
+            s = self._set_tool(s, grip=1.0)
+            return self._enter(
+                s, t, Phase.CLOSE_GRIPPER, "guided_end", detail={"no_contact_s": t - since}
+            )
+
+        if phase in motion_phases:
+            if not self._motion_done(context, s):
+                return s
+            if phase == Phase.MOVE_TO_VIEW:
+                s = self._request_perception(s)
+                return self._enter(s, t, Phase.DETECT_WRIST)
+            if phase == Phase.PRE_GRASP:
+                s = self._move(s, s.side, [s.grasp])
+                return self._enter(s, t, Phase.GRASP)
+            if phase == Phase.GRASP:
+                s = self._set_tool(s, grip=1.0)
+                return self._enter(s, t, Phase.CLOSE_GRIPPER)
+            if phase == Phase.PRE_RELEASE:
+                X_WB = self._base(context)
+                p = X_WB @ np.asarray(c.box_release_B)
+                s = self._move(s, s.side, [(p, s.grasp[1])])
+                return self._enter(s, t, Phase.RELEASE)
+            if phase == Phase.RELEASE:
+                s = self._set_tool(s, grip=0.0)
+                return self._enter(s, t, Phase.OPEN_GRIPPER)
+            # HOME: look for the next bunch.
+            s = self._request_perception(s)
+            return self._enter(s, t, Phase.DETECT_HEAD)
+
+        if phase == Phase.CLOSE_GRIPPER and elapsed >= c.grip_time:
+            s = self._set_tool(s, cut=1.0)
+            s = self._enter(s, t, Phase.CUT, "grasp")
+            return s
+        if phase == Phase.CUT and elapsed >= c.cut_time:
+            s = self._set_tool(s, cut=0.0)
+            # The bunch's mass is unknown: the F/T filter weighs it (NaN) below the TCP.
+            s = self._set_payload(s, (math.nan, 0.0, 0.0, 0.0))
+            X_WB = self._base(context)
+            p_pre = X_WB @ np.asarray(c.box_pre_release_B)
+            p_grasp, quat = s.grasp
+            _, z = approach_pose(p_grasp, X_WB @ self._torso_B)
+            retract = (p_grasp - c.pre_grasp_distance * z, quat)
+            s = self._move(s, s.side, [retract, (p_pre, quat)])
+            return self._enter(s, t, Phase.PRE_RELEASE, "cut")
+        if phase == Phase.OPEN_GRIPPER and elapsed >= c.release_time:
+            s = self._set_payload(s, (0.0, 0.0, 0.0, 0.0))
+            s = dataclasses.replace(s, finished=s.finished + (s.bunch,))
+            s = self._move(s, s.side, [self._home_W(context, s.side)])
+            return self._enter(s, t, Phase.HOME, "release")
+        return s
+
+    def _choose_bunch(self, context, s: _State, t: float, detections) -> _State:
+        todo = [d for d in detections if d.bunch not in s.finished]
+        if not todo:
+            return self._enter(s, t, Phase.DONE, "no_bunch_left")
+        X_WB = self._base(context)
+        torso_W = X_WB @ self._torso_B
+        d = min(todo, key=lambda d: np.linalg.norm(d.p_W_bunch[:2] - torso_W[:2]))
+        p_B = X_WB.inverse() @ np.asarray(d.p_W_bunch)
+        side = "left" if p_B[1] >= 0 else "right"
+        s = dataclasses.replace(s, bunch=d.bunch, side=side)
+        if d.peduncle_found:
+            return self._start_grasp(context, s, t, d, "head")
+        quat, z = approach_pose(d.p_W_bunch, torso_W)
+        view = (np.asarray(d.p_W_bunch) - self._config.view_distance * z, quat)
+        s = self._move(s, side, [view])
+        return self._enter(
+            s, t, Phase.MOVE_TO_VIEW, detail={"confidence": float(d.confidence), "camera": d.camera}
+        )
+
+    def _start_grasp(self, context, s, t, detection, camera) -> _State:
+        pre, grasp = self._grasp_poses(context, detection.p_W_peduncle)
+        s = dataclasses.replace(s, grasp=grasp)
+        s = self._move(s, s.side, [pre])
+        return self._enter(
+            s,
+            t,
+            Phase.PRE_GRASP,
+            detail={
+                "camera": camera,
+                "confidence": float(detection.confidence),
+                "peduncle": [float(v) for v in detection.p_W_peduncle],
+            },
+        )
+
+
+class Speaker(LeafSystem):
+    """Speaks the FSM's help requests through ``espeak-ng`` when it is installed, once per
+    request (its discrete state remembers the last request flag); silent otherwise. Speaking
+    is started in the background and never blocks the simulation."""
+
+    def __init__(
+        self,
+        period: float = 0.05,
+        text: str = "I cannot find the peduncle. Please guide my arm to the point to cut.",
+    ):
+        super().__init__()
+        self._help = self.DeclareVectorInputPort("help_request", 2)
+        self._text = text
+        self._command = shutil.which("espeak-ng")
+        self._last = self.DeclareDiscreteState(1)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+
+    def _update(self, context, state):
+        requested = float(self._help.Eval(context)[0] > 0.5)
+        if requested and not context.get_discrete_state(self._last).value()[0]:
+            if self._command:
+                subprocess.Popen(
+                    [self._command, self._text],
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
+        state.get_mutable_vector(self._last).SetFromVector([requested])

@@ -1,0 +1,205 @@
+"""The harvest FSM (Figure 3) against scripted perception, motions and contacts."""
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from canopies_drake.scenarios import BunchConfig, HarvestConfig
+from canopies_drake.systems.harvest_fsm import HarvestFSM, Phase
+from canopies_drake.systems.perception import PerceptionConfig, ScriptedPerception
+
+SIDES = ("left", "right")
+HOME_B = {
+    "left": (np.array([0.48, 0.4, 1.2]), np.array([0.5, 0.5, 0.5, 0.5])),
+    "right": (np.array([0.48, -0.4, 1.2]), np.array([0.5, -0.5, 0.5, -0.5])),
+}
+TOP = [-0.1, 0.8, 1.7]
+G = np.add(TOP, [0.0, 0.0, -0.03])
+
+
+class Rig:
+    """FSM + scripted perception; the test plays the arms (motions finish after ``motion``
+    seconds) and the F/T filters (``contact``)."""
+
+    def __init__(self, table, config=None, motion=0.3):
+        builder = DiagramBuilder()
+        self.fsm = builder.AddSystem(
+            HarvestFSM(config or HarvestConfig(), HOME_B, [-0.25, 0.0, 1.0])
+        )
+        perception = builder.AddSystem(ScriptedPerception(table, PerceptionConfig(latency=0.1)))
+        builder.Connect(
+            self.fsm.GetOutputPort("perception_request"),
+            perception.GetInputPort("perception_request"),
+        )
+        builder.Connect(perception.GetOutputPort("detections"), self.fsm.GetInputPort("detections"))
+        builder.Connect(
+            perception.GetOutputPort("detections_request_id"),
+            self.fsm.GetInputPort("detections_request_id"),
+        )
+        self.diagram = builder.Build()
+        self.context = self.diagram.CreateDefaultContext()
+        c = self.fsm.GetMyContextFromRoot(self.context)
+        self.fsm.GetInputPort("joint_position_measured").FixValue(c, np.zeros(19))
+        self.tcp = {s: RigidTransform(HOME_B[s][0]) for s in SIDES}
+        self.X = {
+            s: self.fsm.GetInputPort(f"X_WE_measured_{s}").FixValue(c, self.tcp[s]) for s in SIDES
+        }
+        self.done = {
+            s: self.fsm.GetInputPort(f"segment_done_{s}").FixValue(c, [1.0, 0.0]) for s in SIDES
+        }
+        self.contact = {s: self.fsm.GetInputPort(f"contact_{s}").FixValue(c, [0.0]) for s in SIDES}
+        self.motion = motion
+        self.pending = {}
+        self.sim = Simulator(self.diagram, self.context)
+        self.sim.Initialize()
+
+    def out(self, name):
+        return self.fsm.GetOutputPort(name).Eval(self.fsm.GetMyContextFromRoot(self.context))
+
+    def phase(self):
+        return Phase(int(self.out("fsm_phase")[0]))
+
+    def run(self, seconds, until=None):
+        end = self.context.get_time() + seconds
+        while self.context.get_time() < end - 1e-9:
+            t = self.context.get_time()
+            for s in SIDES:
+                goal = self.out(f"goal_{s}")
+                if goal.request_id and self.pending.get(s, (0,))[0] != goal.request_id:
+                    self.pending[s] = (goal.request_id, t + self.motion)
+                    self.done[s].GetMutableData().set_value(np.array([0.0, 0.0]))
+                rid, due = self.pending.get(s, (0, np.inf))
+                if t >= due:
+                    self.done[s].GetMutableData().set_value(np.array([1.0, float(rid)]))
+            self.sim.AdvanceTo(t + 0.02)
+            if until is not None and self.phase() == until:
+                return True
+        return until is None
+
+    def kinds(self):
+        return [(e.kind, e.phase) for e in self.out("events")]
+
+    def set_contact(self, side, value):
+        self.contact[side].GetMutableData().set_value(np.array([float(value)]))
+
+
+def visible(confidence=0.97):
+    return {"bunch_a": (tuple(G), confidence)}
+
+
+def phases(events):
+    return [p for _, p in events]
+
+
+def test_autonomous_branch_harvests_a_visible_bunch():
+    rig = Rig({"head": visible()})
+    assert rig.run(20.0, until=Phase.DONE)
+    events = rig.kinds()
+    assert phases(events) == [
+        "detect_head",
+        "pre_grasp",
+        "grasp",
+        "close_gripper",
+        "cut",
+        "pre_release",
+        "release",
+        "open_gripper",
+        "home",
+        "detect_head",
+        "done",
+    ]
+    assert ("grasp", "cut") in events and ("cut", "pre_release") in events
+    assert ("release", "home") in events and ("no_bunch_left", "done") in events
+    # The grasp goal is the detected peduncle, approached horizontally from the torso.
+    pre = [e for e in rig.out("events") if e.phase == "pre_grasp"][0]
+    np.testing.assert_allclose(dict(pre.detail)["peduncle"], G)
+
+
+def test_autonomous_branch_commands_the_tools_and_the_arm_in_order():
+    rig = Rig({"head": visible()})
+    assert rig.run(5.0, until=Phase.CLOSE_GRIPPER)
+    assert list(rig.out("tool_command_left")) == [1.0, 0.0]  # bunch at +y: the left arm
+    assert rig.run(2.0, until=Phase.CUT)
+    assert list(rig.out("tool_command_left")) == [1.0, 1.0]
+    assert rig.run(2.0, until=Phase.PRE_RELEASE)
+    assert np.isnan(rig.out("payload_mass_added_left")[0])  # the filter weighs the bunch
+    assert rig.run(5.0, until=Phase.OPEN_GRIPPER)
+    assert list(rig.out("tool_command_left")) == [0.0, 0.0]
+    assert list(rig.out("tool_command_right")) == [0.0, 0.0]
+
+
+def test_wrist_camera_retry_finds_the_peduncle():
+    rig = Rig({"head": visible(0.3), "left_wrist": visible(0.95)})
+    assert rig.run(10.0, until=Phase.PRE_GRASP)
+    assert phases(rig.kinds())[:4] == ["detect_head", "move_to_view", "detect_wrist", "pre_grasp"]
+    assert rig.out("perception_request").camera == "left_wrist"
+
+
+def test_semi_autonomous_branch_asks_the_human_and_returns_after_3_s_without_contact():
+    rig = Rig({"head": visible(0.3), "left_wrist": visible(0.5)})
+    assert rig.run(10.0, until=Phase.GUIDED)
+    assert list(rig.out("mode")) == [1.0, 0.0] and list(rig.out("help_request")) == [1.0, 0.0]
+    rig.run(2.0)
+    assert rig.phase() == Phase.GUIDED  # no contact yet: keeps waiting
+    rig.set_contact("left", 1)
+    rig.run(1.0)
+    # The operator left the tool here.
+    here = RigidTransform([0.1, 0.7, 1.65])
+    rig.X["left"].GetMutableData().set_value(here)
+    rig.set_contact("left", 0)
+    released = rig.context.get_time()
+    assert rig.run(5.0, until=Phase.CLOSE_GRIPPER)
+    waited = rig.context.get_time() - released
+    assert 3.0 <= waited < 3.2
+    assert list(rig.out("mode")) == [0.0, 0.0] and rig.out("help_request")[0] == 0.0
+    goal = rig.out("goal_left")
+    assert goal.from_measured
+    np.testing.assert_allclose(goal.waypoints[0][0], here.translation())
+    kinds = [k for k, _ in rig.kinds()]
+    order = [kinds.index(k) for k in ("help_request", "guided_end")]
+    assert order == sorted(order)
+    assert rig.run(20.0, until=Phase.DONE)
+    kinds = [k for k, _ in rig.kinds()]
+    assert [k for k in kinds if k in ("help_request", "guided_end", "grasp", "cut", "release")] == [
+        "help_request",
+        "guided_end",
+        "grasp",
+        "cut",
+        "release",
+    ]
+
+
+def test_timeouts_have_defined_outcomes():
+    # No answer from perception at all: the machine ends.
+    rig = Rig({}, HarvestConfig(perception_timeout=0.5))
+    assert rig.run(3.0, until=Phase.DONE)
+    # The head camera sees nothing: nothing to harvest.
+    assert rig.kinds()[-1] == ("no_bunch_left", "done")
+    # A motion that never finishes: the bunch is abandoned and the arm goes home.
+    rig = Rig({"head": visible()}, HarvestConfig(motion_timeout=1.0), motion=np.inf)
+    assert rig.run(3.0, until=Phase.HOME)
+    assert ("motion_timeout", "home") in rig.kinds()
+    # Guided, but nobody comes.
+    rig = Rig({"head": visible(0.3), "left_wrist": visible(0.3)}, HarvestConfig(guided_timeout=1.0))
+    assert rig.run(10.0, until=Phase.HOME)
+    assert ("guided_timeout", "home") in rig.kinds()
+    assert list(rig.out("mode")) == [0.0, 0.0]
+
+
+def test_every_transition_is_a_timestamped_event():
+    rig = Rig({"head": visible()})
+    rig.run(20.0, until=Phase.DONE)
+    times = [e.time for e in rig.out("events")]
+    assert times == sorted(times) and times[-1] > 0
+    assert all(isinstance(e.as_dict()["time"], float) for e in rig.out("events"))
+
+
+@pytest.mark.parametrize("y, side", [(0.8, "left"), (-0.8, "right")])
+def test_the_arm_on_the_bunch_side_is_used(y, side):
+    g = (G[0], y, G[2])
+    rig = Rig({"head": {"bunch_a": (g, 0.97)}})
+    assert rig.run(5.0, until=Phase.PRE_GRASP)
+    assert rig.out("goal_" + side).request_id == 1
+    assert BunchConfig  # the scripted table stands in for the vineyard's bunches
