@@ -30,7 +30,11 @@ from canopies_drake.systems.ft_filter import WristFTFilter
 from canopies_drake.systems.harvest_fsm import HarvestFSM, Speaker
 from canopies_drake.systems.hqp_controller import HQPControllerSystem
 from canopies_drake.systems.human_operator import HumanOperator, OperatorConfig
-from canopies_drake.systems.perception import PerceptionConfig, ScriptedPerception, add_perception
+from canopies_drake.systems.perception import (
+    PerceptionConfig,
+    ScriptedPerception,
+    add_perception,
+)
 from canopies_drake.systems.trajectory_generator import TrajectoryGenerator
 
 #: Sample period of the loggers [s].

@@ -362,13 +362,16 @@ class HarvestConfig:
     guided_timeout: float = 120.0
     box_pre_release_B: list[float] = field(default_factory=lambda: [0.30, 0.0, 0.98])
     box_release_B: list[float] = field(default_factory=lambda: [0.30, 0.0, 0.82])
-    head_position: list[float] = field(default_factory=lambda: [1.2, 0.25])
+    #: Head [pan, tilt] (rad) while harvesting; empty: aim the head camera at the bunches.
+    head_position: list[float] = field(default_factory=list)
 
     def validate(self) -> None:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if isinstance(value, float) and not value > 0:
                 raise ValueError(f"{f.name}: expected a positive number, got {value}")
+        if len(self.head_position) not in (0, 2):
+            raise ValueError("head_position: expected [] or [pan, tilt] in rad")
         for key in ("box_pre_release_B", "box_release_B"):
             if len(getattr(self, key)) != 3:
                 raise ValueError(f"{key}: expected [x, y, z] in the base frame, m")

@@ -252,7 +252,8 @@ def _torso_and_head() -> list[str]:
             rotor_inertia=1e-4,
             gear_ratio=160,
         ),
-        # The lift origin sits 0.77 m above the ground (PAL TIAGo Pro).
+        # The lift origin sits 0.77 m above the ground and travels 0.35 m (PAL TIAGo Pro); the
+        # controller keeps to Table 1's 0.30 m (configs/robot.yaml).
         _link(
             "torso_lift_link",
             box_inertia(15.0, 0.25, 0.30, 0.45, (0, 0, 0.2)),
@@ -267,7 +268,7 @@ def _torso_and_head() -> list[str]:
             "torso_lift_link",
             (0, 0, 1),
             0.0,
-            0.30,
+            0.35,
             0.2,
             effort=1500,
             damping=50.0,

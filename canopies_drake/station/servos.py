@@ -4,7 +4,9 @@ The 18 commanded velocities (see :mod:`canopies_drake.joint_order`) are saturate
 hardware limits and integrated into a position reference q_ref, which the plant's built-in joint
 PD (SAP, implicit) tracks together with the velocity: τ = kp (q_ref − q) + kd (v_cmd − v). q_ref is
 kept within ``max_tracking_error`` of the measured q, so a blocked joint pushes with a bounded
-torque instead of winding up. The unicycle base maps (v, ω) to planar rates with the measured
+torque instead of winding up. q_ref is not clipped at the position limits: the plant's joint
+limits are the physical stops, and a reference stuck at a limit would leave a loaded joint
+sagging short of it, where the controller's limit CBF still sees room to move. The unicycle base maps (v, ω) to planar rates with the measured
 yaw θ: (ẋ, ẏ, θ̇) = (v cos θ, v sin θ, ω); the stiff x/y servos then forbid lateral slip, as the
 tracks do. Head joints follow position commands; each tool's command is [gripper closure,
 cutter closure] in [0, 1] (0 open).
@@ -70,8 +72,6 @@ class VelocityServo(LeafSystem):
         robot_instance,
         velocity_lower,
         velocity_upper,
-        position_lower,
-        position_upper,
         *,
         period: float,
         max_tracking_error: float,
@@ -81,8 +81,6 @@ class VelocityServo(LeafSystem):
         self._max_error = max_tracking_error
         self._v_lo = np.asarray(velocity_lower, float)
         self._v_hi = np.asarray(velocity_upper, float)
-        self._q_lo = np.asarray(position_lower, float)
-        self._q_hi = np.asarray(position_upper, float)
         self._nq = plant.num_positions(robot_instance)
         self._iq, self._iv = robot_index_map(plant, robot_instance, MEASURED_JOINTS)
         self._head_limits = np.array(
@@ -131,7 +129,6 @@ class VelocityServo(LeafSystem):
             context
         )
         q_ref = np.clip(q_ref, q - self._max_error, q + self._max_error)
-        q_ref = np.clip(q_ref, self._q_lo, self._q_hi)
         discrete_state.get_mutable_vector(self._q_ref).SetFromVector(q_ref)
 
     def _calc_desired(self, context, output):

@@ -136,15 +136,12 @@ def make_simulated_station(scenario: Scenario, robot: RobotConfig) -> Station:
 
     n_state = plant.num_multibody_states(robot_instance)
     nq = plant.num_positions(robot_instance)
-    hardware = [plant.GetJointByName(n, robot_instance) for n in MEASURED_JOINTS]
     v_lo = [*robot.base.linear_velocity[:1], robot.base.angular_velocity[0]]
     v_hi = [*robot.base.linear_velocity[1:], robot.base.angular_velocity[1]]
     for name in TORSO_JOINTS + ARM_JOINTS["left"] + ARM_JOINTS["right"]:
         j = plant.GetJointByName(name, robot_instance)
         v_lo.append(j.velocity_lower_limits()[0])
         v_hi.append(j.velocity_upper_limits()[0])
-    q_lo = [j.position_lower_limits()[0] for j in hardware]
-    q_hi = [j.position_upper_limits()[0] for j in hardware]
     servo = builder.AddNamedSystem(
         "velocity_servo",
         VelocityServo(
@@ -152,8 +149,6 @@ def make_simulated_station(scenario: Scenario, robot: RobotConfig) -> Station:
             robot_instance,
             v_lo,
             v_hi,
-            q_lo,
-            q_hi,
             period=scenario.station.time_step,
             max_tracking_error=scenario.station.servo.max_tracking_error,
         ),

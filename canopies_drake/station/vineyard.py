@@ -156,6 +156,19 @@ def trellis_sdf(config: VineyardConfig) -> str:
             )
         )
     for b in config.bunches:
+        # The shoot the peduncle grows from, down from the cane (visual only).
+        x, y, z = b.peduncle_top
+        length = config.cane_height - z
+        if length > 1e-3:
+            links.append(
+                _box_link(
+                    f"shoot_{b.name}",
+                    (0.008, 0.008, length),
+                    (x, y, z + length / 2),
+                    "0.35 0.5 0.1 1",
+                    False,
+                )
+            )
         if b.occluded:
             center = np.add(b.peduncle_top, OCCLUDING_LEAF_OFFSET)
             links.append(_box_link(f"leaf_{b.name}", OCCLUDING_LEAF_SIZE, center, _GREEN, False))

@@ -188,8 +188,9 @@ class HarvestFSM(LeafSystem):
         self.DeclareVectorOutputPort(
             "mode", 2, lambda c, out: out.SetFromVector(self._get(c).modes)
         )
+        head = list(config.head_position) or [0.0, 0.0]
         self.DeclareVectorOutputPort(
-            "head_position_command", 2, lambda c, out: out.SetFromVector(config.head_position)
+            "head_position_command", 2, lambda c, out: out.SetFromVector(head)
         )
         self.DeclareAbstractOutputPort(
             "perception_request",

@@ -12,12 +12,12 @@ station:
     torque_noise_std: 0.005
     seed: 1
 vineyard:
-  post_xs: [-1.5, 1.5]
+  post_xs: [-1.2, 1.8]
   post_y: 1.1
-  cane_y: 0.8
-  cane_height: 1.8
+  cane_y: 0.78
+  cane_height: 1.72
   bunches:
-    - {name: bunch_0, peduncle_top: [-0.45, 0.8, 1.72], mass: 0.30}
-    - {name: bunch_1, peduncle_top: [-0.10, 0.8, 1.70], mass: 0.25, occluded: true}
-    - {name: bunch_2, peduncle_top: [0.30, 0.8, 1.74], mass: 0.40}
+    - {name: bunch_0, peduncle_top: [0.05, 0.78, 1.62], mass: 0.30}
+    - {name: bunch_1, peduncle_top: [0.30, 0.78, 1.60], mass: 0.25, occluded: true}
+    - {name: bunch_2, peduncle_top: [0.55, 0.78, 1.63], mass: 0.40}
 recording_fps: 32

@@ -36,18 +36,20 @@ def test_joint_orders():
     assert MEASURED_JOINTS[arm_slice("left", "measured")] == ARM_JOINTS["left"]
 
 
-def test_model_limits_match_robot_yaml(plant):
+def test_controller_limits_lie_within_the_hardware_limits(plant):
+    """robot.yaml (Table 1) is what the controller enforces; the model is the hardware. They
+    agree except the lift, which travels 0.35 m (PAL) while Table 1 allows 0.30 m."""
     robot = load_robot_config()
     for limit in robot.joints:
         joint = plant.GetJointByName(limit.name)
-        assert [
-            joint.position_lower_limits()[0],
-            joint.position_upper_limits()[0],
-        ] == pytest.approx(limit.position)
-        assert [
-            joint.velocity_lower_limits()[0],
-            joint.velocity_upper_limits()[0],
-        ] == pytest.approx(limit.velocity)
+        hardware = [joint.position_lower_limits()[0], joint.position_upper_limits()[0]]
+        if limit.name == "torso_lift":
+            assert hardware == pytest.approx([0.0, 0.35])
+        else:
+            assert hardware == pytest.approx(limit.position)
+        assert [joint.velocity_lower_limits()[0], joint.velocity_upper_limits()[0]] == (
+            pytest.approx(limit.velocity)
+        )
     for name in ("base_x", "base_y"):
         assert plant.GetJointByName(name).type_name() == "prismatic"
     assert plant.GetJointByName("base_yaw").type_name() == "revolute"

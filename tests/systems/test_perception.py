@@ -143,9 +143,9 @@ def test_head_reached_its_command_looking_at_the_bunches(rig):
         rig.station.diagram.GetMyContextFromRoot(rig.context)
     )
     np.testing.assert_allclose(measured, rig.head, atol=0.01)
-    # The bunches are to the robot's left: pan at its +1.3 rad limit, tilt slightly up.
-    assert rig.head[0] == pytest.approx(1.3)
-    assert -0.4 < rig.head[1] < 0.0
+    # The bunches are to the robot's left and a little up: pan left within its limit, tilt up.
+    assert 0.5 < rig.head[0] <= 1.3
+    assert -0.5 < rig.head[1] < 0.0
 
 
 def test_nothing_is_published_before_the_latency(rig):
