@@ -6,10 +6,11 @@ PD (SAP, implicit) tracks together with the velocity: τ = kp (q_ref − q) + kd
 kept within ``max_tracking_error`` of the measured q, so a blocked joint pushes with a bounded
 torque instead of winding up. q_ref is not clipped at the position limits: the plant's joint
 limits are the physical stops, and a reference stuck at a limit would leave a loaded joint
-sagging short of it, where the controller's limit CBF still sees room to move. The unicycle base maps (v, ω) to planar rates with the measured
-yaw θ: (ẋ, ẏ, θ̇) = (v cos θ, v sin θ, ω); the stiff x/y servos then forbid lateral slip, as the
-tracks do. Head joints follow position commands; each tool's command is [gripper closure,
-cutter closure] in [0, 1] (0 open).
+sagging short of it, where the controller's limit CBF still sees room to move. The unicycle
+base maps (v, ω) to planar rates with the measured yaw θ:
+ẋ = v cos θ, ẏ = v sin θ, yaw rate = ω;
+the stiff x/y servos then forbid lateral slip, as the tracks do. Head joints follow position
+commands; each tool's command is [gripper closure, cutter closure] in [0, 1] (0 open).
 """
 
 from __future__ import annotations
