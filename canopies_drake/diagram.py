@@ -9,6 +9,7 @@ is its own named System, so ``diagram.GetGraphvizString()`` draws Figure 2.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,9 +21,11 @@ from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from canopies_drake.ft_filter import ContactThresholds, FTFilterConfig, PayloadEstimate
 from canopies_drake.hqp.tasks import rotation_to_quaternion
-from canopies_drake.joint_order import SIDES
+from canopies_drake.joint_order import MEASURED_JOINTS, SIDES
 from canopies_drake.kinematics import RobotKinematics
 from canopies_drake.scenarios import RobotConfig, Scenario, resolve
+from canopies_drake.station.hardware import make_hardware_interface
+from canopies_drake.station.servos import robot_index_map
 from canopies_drake.station.sim_station import Station, home_positions, make_simulated_station
 from canopies_drake.station.vineyard import P_PG
 from canopies_drake.systems.end_effectors import EndEffectorPoses
@@ -34,6 +37,7 @@ from canopies_drake.systems.perception import (
     PerceptionConfig,
     ScriptedPerception,
     add_perception,
+    aim_head_camera,
 )
 from canopies_drake.systems.trajectory_generator import TrajectoryGenerator
 
@@ -44,7 +48,7 @@ LOG_PERIOD = 0.01
 @dataclass
 class HarvestDiagram:
     diagram: Diagram
-    station: Station
+    station: Station | None  # None on hardware
     systems: dict
     loggers: dict[str, VectorLogSink]
     visualizer: MeshcatVisualizer | None
@@ -85,6 +89,13 @@ def noise_thresholds(scenario: Scenario, config: FTFilterConfig) -> ContactThres
     return ContactThresholds(np.zeros(6), std, config.threshold_sigma * std + floor)
 
 
+def _robot_positions(plant, instance, q_measured) -> np.ndarray:
+    """The robot instance's q with the 19 measured joints set (head and tools at zero)."""
+    q = plant.GetPositions(plant.CreateDefaultContext(), instance)
+    q[robot_index_map(plant, instance, MEASURED_JOINTS)[0]] = q_measured
+    return q
+
+
 def home_tcp_in_base(robot: RobotConfig) -> dict:
     """Each side's home TCP pose (p, quaternion wxyz) in the base frame B (base at origin)."""
     state = RobotKinematics(robot).compute(home_positions(robot))
@@ -94,12 +105,41 @@ def home_tcp_in_base(robot: RobotConfig) -> dict:
     }
 
 
-def build_harvest_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> HarvestDiagram:
-    """The full diagram for ``scenario`` with the simulated station."""
+def build_harvest_diagram(
+    scenario: Scenario,
+    meshcat: Meshcat | None = None,
+    *,
+    hardware: bool = False,
+    lcm_url: str | None = None,
+    lcm=None,
+    **interface_options,
+) -> HarvestDiagram:
+    """The full diagram for ``scenario``: with the simulated station, or with ``hardware``
+    the LCM interface to the robot (same ports; ``lcm_url``/``lcm`` and ``interface_options``
+    go to :func:`canopies_drake.station.hardware.make_hardware_interface`). On hardware the
+    cameras are the robot's, so perception must be ``scripted`` (the partners' detector would
+    replace it) and there is no Meshcat scene to draw."""
     robot, controller = resolve(scenario)
     builder = DiagramBuilder()
-    station = make_simulated_station(scenario, robot)
-    S = builder.AddNamedSystem("station", station.diagram)
+    robot_plant = RobotKinematics(robot).plant  # the robot alone: payload, head aim
+    robot_instance = robot_plant.GetModelInstanceByName("canopies_robot")
+    if hardware:
+        if scenario.perception != "scripted":
+            raise ValueError(
+                "perception: on hardware the images come from the robot; use 'scripted' "
+                f"(got {scenario.perception!r})"
+            )
+        station = None
+        interface_options.setdefault("bunch_status_size", 2 * len(scenario.vineyard.bunches))
+        S = builder.AddNamedSystem(
+            "station",
+            make_hardware_interface(
+                lcm_url, lcm=lcm, publish_period=controller.period, **interface_options
+            ),
+        )
+    else:
+        station = make_simulated_station(scenario, robot)
+        S = builder.AddNamedSystem("station", station.diagram)
     home = home_positions(robot, scenario.initial_base_pose)
     q = S.GetOutputPort("joint_position_measured")
 
@@ -124,7 +164,7 @@ def build_harvest_diagram(scenario: Scenario, meshcat: Meshcat | None = None) ->
             WristFTFilter(
                 robot,
                 s,
-                nominal_payload(station.plant, station.robot, s),
+                nominal_payload(robot_plant, robot_instance, s),
                 noise_thresholds(scenario, ft_config),
                 ft_config,
             ),
@@ -141,9 +181,19 @@ def build_harvest_diagram(scenario: Scenario, meshcat: Meshcat | None = None) ->
         ctrl.GetOutputPort("joint_velocity_command"), S.GetInputPort("joint_velocity_command")
     )
 
+    harvest = scenario.harvest
+    if not harvest.head_position and scenario.vineyard.bunches:
+        # Look at the middle of the row's bunches from the home pose.
+        plant_context = robot_plant.CreateDefaultContext()
+        robot_plant.SetPositions(
+            plant_context, robot_instance, _robot_positions(robot_plant, robot_instance, home)
+        )
+        middle = np.mean([b.peduncle_top for b in scenario.vineyard.bunches], axis=0)
+        head = aim_head_camera(robot_plant, plant_context, robot_instance, middle)
+        harvest = dataclasses.replace(harvest, head_position=[float(v) for v in head])
     fsm = builder.AddNamedSystem(
         "harvest_fsm",
-        HarvestFSM(scenario.harvest, home_tcp_in_base(robot), [-0.25, 0.0, 1.0], period=0.02),
+        HarvestFSM(harvest, home_tcp_in_base(robot), [-0.25, 0.0, 1.0], period=0.02),
     )
     builder.Connect(q, fsm.GetInputPort("joint_position_measured"))
     builder.Connect(
@@ -223,7 +273,7 @@ def build_harvest_diagram(scenario: Scenario, meshcat: Meshcat | None = None) ->
     loggers = {name: LogVectorOutput(port, builder, LOG_PERIOD) for name, port in logs.items()}
 
     visualizer = None
-    if meshcat is not None:
+    if meshcat is not None and station is not None:
         visualizer = MeshcatVisualizer.AddToBuilder(
             builder,
             S.GetOutputPort("query_object"),

@@ -1,0 +1,59 @@
+"""The same controller diagram on the simulated station and, over LCM, on the simulated
+station in a second process: the runs agree within the LCM path's latency."""
+
+import numpy as np
+import pytest
+from pydrake.lcm import DrakeLcm
+from pydrake.systems.analysis import Simulator
+
+from canopies_drake.diagram import build_harvest_diagram
+from canopies_drake.scenarios import load_scenario
+from tests.station.test_hardware_twin import BridgeProcess, require_real_time
+
+SECONDS = 4.0  # detection and most of the pre-grasp motion of the nearest bunch
+
+
+def scenario():
+    s = load_scenario("home_pose")
+    s.perception = "scripted"
+    s.station.wrist_ft.force_noise_std = 0.0  # the bridge runs noise-free too
+    s.station.wrist_ft.torque_noise_std = 0.0
+    return s
+
+
+def run(h, *, realtime):
+    simulator = Simulator(h.diagram)
+    if realtime:
+        simulator.set_target_realtime_rate(1.0)
+    simulator.Initialize()
+    simulator.ResetStatistics()
+    simulator.AdvanceTo(SECONDS)
+    context = simulator.get_context()
+    log = h.loggers["pose_measured_left"].FindLog(context)
+    rate = simulator.get_actual_realtime_rate()
+    return log.sample_times(), log.data()[:3].T, rate, h
+
+
+@pytest.mark.slow
+def test_the_controller_diagram_over_lcm_matches_the_direct_run():
+    t_direct, p_direct, _, _ = run(build_harvest_diagram(scenario()), realtime=False)
+    with BridgeProcess() as bridge:
+        lcm = DrakeLcm(bridge.url)
+        bridge.wait_until_steady(lcm, f"{bridge.prefix}JOINT_STATE")
+        h = build_harvest_diagram(
+            scenario(),
+            hardware=True,
+            lcm=lcm,
+            channel_prefix=bridge.prefix,
+            wait_for_state_timeout=10.0,
+        )
+        t_lcm, p_lcm, rate, _ = run(h, realtime=True)
+    moved = np.linalg.norm(p_direct[-1] - p_direct[0])
+    assert moved > 0.05  # the tool really travelled toward the bunch
+    # Same run within what one LCM round trip (~2 publish periods + jitter) allows at the
+    # tool's speed (< 0.3 m/s here): 1 cm.
+    p_lcm_on_direct_times = np.array([np.interp(t_direct, t_lcm, p_lcm[:, i]) for i in range(3)]).T
+    error = np.linalg.norm(p_lcm_on_direct_times - p_direct, axis=1)
+    if error.max() >= 0.01:
+        require_real_time(rate)  # a machine too loaded for real time measures nothing
+    assert error.max() < 0.01, f"max tool position difference {error.max():.4f} m"
