@@ -2,6 +2,7 @@
 
     canopies-drake run SCENARIO [--out DIR] [--name NAME] [--set key.path=value ...]
                        [--no-recording]
+    canopies-drake diagram SCENARIO [--out FILE.dot] [--depth N] [--set key.path=value ...]
 
 SCENARIO is a name under ``configs/scenarios/`` or a path to a scenario YAML file. Every
 ``--set`` override is YAML (``--set station.time_step=0.001``). Bad input prints one line
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from canopies_drake.config import ConfigError
 from canopies_drake.run_folder import RunFolderError
@@ -34,11 +36,50 @@ def _parser() -> argparse.ArgumentParser:
         help="override a scenario field (YAML value)",
     )
     run.add_argument("--no-recording", action="store_true", help="skip recording.html")
+    diagram = commands.add_parser(
+        "diagram", help="write the harvest diagram's Graphviz (Figure 2 of the paper)"
+    )
+    diagram.add_argument("scenario", help="scenario name or YAML path")
+    diagram.add_argument("--out", default=None, help="output .dot file (default: stdout)")
+    diagram.add_argument(
+        "--depth", type=int, default=1, help="subsystem depth to expand (1: the layers)"
+    )
+    diagram.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario field (YAML value)",
+    )
     return parser
+
+
+def _write_diagram(args) -> str:
+    from canopies_drake.diagram import build_harvest_diagram
+
+    scenario = load_scenario(args.scenario, args.overrides)
+    dot = build_harvest_diagram(scenario).diagram.GetGraphvizString(max_depth=args.depth)
+    if args.out is None:
+        return dot
+    path = Path(args.out)
+    if not path.parent.is_dir():
+        raise ConfigError(f"--out {path}: the folder {path.parent} does not exist")
+    tmp = path.with_name(f".{path.name}.partial")
+    tmp.write_text(dot)
+    tmp.replace(path)  # never a half-written file
+    return f"wrote {path}"
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.command == "diagram":
+        try:
+            print(_write_diagram(args))
+        except (ConfigError, OSError) as e:
+            print(f"canopies-drake: error: {e}", file=sys.stderr)
+            return 2
+        return 0
     try:
         scenario = load_scenario(args.scenario, args.overrides)
         from canopies_drake.runner import run  # imports Drake's systems only when needed

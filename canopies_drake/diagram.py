@@ -271,6 +271,8 @@ def build_harvest_diagram(
         logs[f"pose_desired_{s}"] = trajectory.GetOutputPort(f"pose_desired_{s}")
         logs[f"operator_wrench_{s}"] = operator.GetOutputPort(f"wrench_external_W_{s}")
     loggers = {name: LogVectorOutput(port, builder, LOG_PERIOD) for name, port in logs.items()}
+    for name, logger in loggers.items():
+        logger.set_name(f"log_{name}")
 
     visualizer = None
     if meshcat is not None and station is not None:

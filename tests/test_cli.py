@@ -72,3 +72,24 @@ def test_bad_robot_file_named_by_the_scenario_fails_before_a_folder(tmp_path, ca
     assert main(["run", str(scenario), "--out", str(tmp_path / "runs")]) == 2
     assert "missing_robot.yaml: no such config file" in capsys.readouterr().err
     assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
+
+
+def test_diagram_writes_the_graphviz_of_every_layer(tmp_path, capsys):
+    out = tmp_path / "harvest.dot"
+    assert main(["diagram", "home_pose", "--out", str(out), "--set", "perception=scripted"]) == 0
+    dot = out.read_text()
+    assert dot.startswith("digraph")
+    for layer in (
+        "station",
+        "perception",
+        "trajectory_generator",
+        "hqp_controller",
+        "harvest_fsm",
+        "ft_filter_left",
+        "ft_filter_right",
+        "human_operator",
+    ):
+        assert layer in dot
+    assert [p.name for p in tmp_path.iterdir()] == ["harvest.dot"]
+    assert main(["diagram", "home_pose", "--out", str(tmp_path / "no" / "x.dot")]) == 2
+    assert "does not exist" in capsys.readouterr().err
