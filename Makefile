@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/canopies-drake run home_pose --out runs
+	$(VENV)/bin/canopies-drake run semi_autonomous_harvest --out runs
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -2,12 +2,14 @@
 
 A run folder holds ``scenario.yaml`` (the resolved scenario, loadable again), ``robot.yaml`` and
 ``controller.yaml`` as used, ``timeseries.npz`` (one ``numpy.load`` call; ``t`` plus one array
-per logged signal, with ``*_names`` arrays naming the columns), ``summary.json`` and
-``recording.html`` (a self-contained Meshcat replay). It appears only once complete
-(:class:`canopies_drake.run_folder.RunFolder`).
+per logged signal, with ``*_names`` arrays naming the columns where they have names),
+``events.jsonl`` (the FSM's events, one JSON object a line), ``summary.json`` (the verdict and
+the run's figures) and ``recording.html`` (a self-contained Meshcat replay). It appears only
+once complete (:class:`canopies_drake.run_folder.RunFolder`).
 
-For now the robot holds its home pose (zero velocity command, tools open) in the vineyard; the
-controller layers plug into :func:`build_diagram` as they arrive.
+Experiments (``scenario.experiment``): ``hold`` — the station alone at its home pose, zero
+commands; ``harvest`` — the whole architecture (:func:`canopies_drake.diagram.
+build_harvest_diagram`), run until the FSM is done or ``duration`` runs out.
 """
 
 from __future__ import annotations
@@ -28,26 +30,34 @@ from canopies_drake.run_folder import RunFolder
 from canopies_drake.scenarios import Scenario, resolve
 from canopies_drake.station.sim_station import Station, home_positions, make_simulated_station
 
-#: Station outputs logged into timeseries.npz, with the names of their columns.
-LOGGED = {
+#: Column names of the logged signals that have them.
+COLUMN_NAMES = {
     "joint_position_measured": list(MEASURED_JOINTS),
     "joint_velocity_measured": list(MEASURED_JOINTS),
     "joint_velocity_command": list(COMMANDED_VELOCITIES),
     **{f"wrench_S_{s}": ["fx", "fy", "fz", "tx", "ty", "tz"] for s in SIDES},
+    **{f"wrench_W_external_{s}": ["fx", "fy", "fz", "tx", "ty", "tz"] for s in SIDES},
+    **{f"pose_measured_{s}": ["x", "y", "z", "qw", "qx", "qy", "qz"] for s in SIDES},
+    **{f"pose_desired_{s}": ["x", "y", "z", "qw", "qx", "qy", "qz"] for s in SIDES},
+    "solver_status": ["status", "cascade_s", "tick_s"],
+    "fsm_phase": ["phase", "side"],
+    "mode": list(SIDES),
 }
 LOG_PERIOD = 0.01
+#: How far below its threshold a CBF value may dip (second order, one tick) and still pass [m].
+CBF_TOLERANCE = 2e-3
 
 
 @dataclass
-class Built:
-    diagram: Diagram
-    station: Station
-    loggers: dict[str, VectorLogSink]
-    visualizer: MeshcatVisualizer | None
+class Run:
+    """What a simulation leaves behind for the run folder."""
+
+    arrays: dict[str, np.ndarray]
+    events: list[dict]
+    summary: dict
 
 
-def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Built:
-    """The whole diagram for ``scenario``: station, command sources, loggers, visualizer."""
+def _hold_diagram(scenario: Scenario, meshcat: Meshcat | None):
     robot, _ = resolve(scenario)
     builder = DiagramBuilder()
     station = make_simulated_station(scenario, robot)
@@ -61,51 +71,157 @@ def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Built:
     for name, value in sources.items():
         source = builder.AddNamedSystem(f"{name}_source", ConstantVectorSource(value))
         builder.Connect(source.get_output_port(), station.diagram.GetInputPort(name))
-    loggers = {}
-    for name in LOGGED:
-        port = (
-            station.diagram.GetOutputPort(name)
-            if station.diagram.HasOutputPort(name)
-            else builder.GetSubsystemByName(f"{name}_source").get_output_port()
+    loggers = {
+        name: LogVectorOutput(station.diagram.GetOutputPort(name), builder, LOG_PERIOD)
+        for name in (
+            "joint_position_measured",
+            "joint_velocity_measured",
+            *(f"wrench_S_{s}" for s in SIDES),
         )
-        loggers[name] = LogVectorOutput(port, builder, LOG_PERIOD)
-    visualizer = None
-    if meshcat is not None:
-        visualizer = MeshcatVisualizer.AddToBuilder(
-            builder,
-            station.diagram.GetOutputPort("query_object"),
-            meshcat,
-            MeshcatVisualizerParams(
-                role=Role.kIllustration, publish_period=1 / scenario.recording_fps
-            ),
-        )
-    return Built(builder.Build(), station, loggers, visualizer)
+    }
+    visualizer = _visualizer(builder, station.diagram, scenario, meshcat)
+    return builder.Build(), station, loggers, visualizer, None
 
 
-def simulate(scenario: Scenario, meshcat: Meshcat | None = None) -> tuple[Built, Simulator, dict]:
-    """Simulates ``scenario`` for its duration; returns the diagram, simulator and figures."""
-    built = build_diagram(scenario, meshcat)
-    simulator = Simulator(built.diagram)
-    if built.visualizer is not None:
-        built.visualizer.StartRecording(set_transforms_while_recording=False)
+def _visualizer(builder, station_diagram: Diagram, scenario: Scenario, meshcat):
+    if meshcat is None:
+        return None
+    return MeshcatVisualizer.AddToBuilder(
+        builder,
+        station_diagram.GetOutputPort("query_object"),
+        meshcat,
+        MeshcatVisualizerParams(role=Role.kIllustration, publish_period=1 / scenario.recording_fps),
+    )
+
+
+def _arrays(loggers: dict[str, VectorLogSink], context) -> dict[str, np.ndarray]:
+    arrays = {}
+    for key, logger in loggers.items():
+        log = logger.FindLog(context)
+        arrays["t"] = log.sample_times()
+        arrays[key] = log.data().T
+        if key in COLUMN_NAMES:
+            arrays[f"{key}_names"] = np.array(COLUMN_NAMES[key])
+    return arrays
+
+
+def simulate(scenario: Scenario, meshcat: Meshcat | None = None) -> Run:
+    """Simulates ``scenario``; returns its time series, events and summary."""
+    robot, _ = resolve(scenario)
+    if scenario.experiment == "harvest":
+        from canopies_drake.diagram import build_harvest_diagram
+
+        h = build_harvest_diagram(scenario, meshcat)
+        diagram, station, loggers, visualizer = h.diagram, h.station, h.loggers, h.visualizer
+        fsm = h.systems["harvest_fsm"]
+    else:
+        diagram, station, loggers, visualizer, fsm = _hold_diagram(scenario, meshcat)
+        h = None
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    if visualizer is not None:
+        visualizer.StartRecording(set_transforms_while_recording=False)
     simulator.Initialize()
     start = time.perf_counter()
-    simulator.AdvanceTo(scenario.duration)
+    done_phase = None
+    if fsm is not None:
+        from canopies_drake.systems.harvest_fsm import Phase
+
+        done_phase = Phase.DONE
+        fsm_context = fsm.GetMyContextFromRoot(context)
+    while context.get_time() < scenario.duration - 1e-9:
+        simulator.AdvanceTo(min(scenario.duration, context.get_time() + 0.5))
+        if (
+            done_phase is not None
+            and int(fsm.GetOutputPort("fsm_phase").Eval(fsm_context)[0]) == done_phase
+        ):
+            break
     wall = time.perf_counter() - start
-    if built.visualizer is not None:
-        built.visualizer.StopRecording()
-        built.visualizer.PublishRecording()
-    context = simulator.get_context()
-    q = built.loggers["joint_position_measured"].FindLog(context).data()
-    robot, _ = resolve(scenario)
-    home = home_positions(robot, scenario.initial_base_pose)
-    figures = {
-        "simulated_time_s": scenario.duration,
+    if visualizer is not None:
+        visualizer.StopRecording()
+        visualizer.PublishRecording()
+    arrays = _arrays(loggers, context)
+    events = []
+    if fsm is not None:
+        events = [e.as_dict() for e in fsm.GetOutputPort("events").Eval(fsm_context)]
+    summary = {
+        "experiment": scenario.experiment,
+        "simulated_time_s": float(context.get_time()),
         "wall_time_s": wall,
-        "real_time_factor": scenario.duration / wall,
-        "max_home_deviation": float(np.max(np.abs(q - home[:, None]))),
+        "real_time_factor": float(context.get_time()) / wall,
     }
-    return built, simulator, figures
+    if scenario.experiment == "harvest":
+        summary.update(_harvest_summary(scenario, robot, station, context, arrays, events, h))
+    else:
+        home = home_positions(robot, scenario.initial_base_pose)
+        q = arrays["joint_position_measured"]
+        summary["max_home_deviation"] = float(np.max(np.abs(q - home[None, :])))
+        summary["verdict"] = {"pass": summary["max_home_deviation"] < 0.01}
+    return Run(arrays, events, summary)
+
+
+def _bunch_in_box(station: Station, context, index: int) -> bool:
+    plant = station.plant
+    pc = plant.GetMyContextFromRoot(context)
+    bunch = plant.GetBodyByName("peduncle", station.bunches[index].model_instance)
+    box = plant.GetFrameByName("collecting_box").CalcPoseInWorld(pc)
+    p = box.inverse() @ bunch.EvalPoseInWorld(pc).translation()
+    return bool(abs(p[0]) < 0.2 and abs(p[1]) < 0.25 and 0.0 < p[2] < 0.35)
+
+
+def _harvest_summary(scenario, robot, station, context, arrays, events, h) -> dict:
+    ctrl = h.systems["hqp_controller"]
+    names = ctrl.cbf_names
+    thresholds = ctrl.GetOutputPort("cbf_thresholds").Eval(ctrl.GetMyContextFromRoot(context))
+    cbf = arrays["cbf_values"]  # inf before the first tick and for rows without a limit
+    margins = {}
+    for task in dict.fromkeys(n.split("[")[0] for n in names):
+        values = cbf[:, [i for i, n in enumerate(names) if n.startswith(task + "[")]]
+        values = values[np.isfinite(values)]
+        margins[task] = float(values.min()) if values.size else None
+    q = arrays["joint_position_measured"][:, 3:]
+    lo = np.array([j.position[0] for j in robot.joints])
+    hi = np.array([j.position[1] for j in robot.joints])
+    excess = float(np.max(np.maximum(q - hi, lo - q).clip(min=0.0)))
+    status = arrays["solver_status"]
+    kinds = [e["kind"] for e in events]
+    in_box = [_bunch_in_box(station, context, i) for i in range(len(station.bunches))]
+    help_order = [k for k in kinds if k in ("help_request", "guided_end", "cut", "release")]
+    verdict = {
+        "bunches_in_box": int(sum(in_box)),
+        "all_bunches_in_box": bool(all(in_box)) if in_box else False,
+        "safety_respected": bool(
+            all(m is None or m > -CBF_TOLERANCE for m in margins.values()) and excess < 1e-3
+        ),
+        "finished": bool(events and events[-1]["phase"] == "done"),
+    }
+    if "help_request" in kinds:
+        verdict["help_then_guided_then_autonomous"] = help_order[:2] == [
+            "help_request",
+            "guided_end",
+        ]
+    verdict["pass"] = all(v for k, v in verdict.items() if k != "bunches_in_box")
+    times = {}
+    for e in events:
+        times.setdefault(f"{e['kind']}:{e['phase']}", e["time"])
+    guided = [e for e in events if e["kind"] == "guided_end"]
+    return {
+        "verdict": verdict,
+        "bunches": {b.config.name: in_box[i] for i, b in enumerate(station.bunches)},
+        "min_cbf_margin_m": margins,
+        "cbf_thresholds_m": {
+            n: float(t) for n, t in zip(names, thresholds, strict=True) if n.endswith("[0]")
+        },
+        "largest_limit_excess": excess,
+        "solver_status_counts": {
+            str(int(k)): int(n)
+            for k, n in zip(*np.unique(status[:, 0], return_counts=True), strict=True)
+        },
+        "tick_time_median_us": float(np.median(status[:, 2]) * 1e6),
+        "tick_time_p99_us": float(np.percentile(status[:, 2], 99) * 1e6),
+        "event_times_s": times,
+        "no_contact_before_return_s": guided[0].get("no_contact_s") if guided else None,
+    }
 
 
 def run(
@@ -125,19 +241,16 @@ def run(
     with RunFolder.create(out_dir, name) as folder:
         if record and meshcat is None:
             meshcat = Meshcat()
-        built, simulator, figures = simulate(scenario, meshcat if record else None)
-        context = simulator.get_context()
-        arrays = {}
-        for key, logger in built.loggers.items():
-            log = logger.FindLog(context)
-            arrays["t"] = log.sample_times()
-            arrays[key] = log.data().T
-            arrays[f"{key}_names"] = np.array(LOGGED[key])
-        folder.write_npz("timeseries.npz", **arrays)
+        result = simulate(scenario, meshcat if record else None)
+        folder.write_npz("timeseries.npz", **result.arrays)
+        for event in result.events:
+            folder.append_jsonl("events.jsonl", event)
+        if not result.events:
+            folder.write_text("events.jsonl", "")
         folder.write_text("scenario.yaml", to_yaml(scenario))
         folder.write_text("robot.yaml", (CONFIGS_DIR / scenario.robot_config).read_text())
         folder.write_text("controller.yaml", (CONFIGS_DIR / scenario.controller_config).read_text())
-        folder.write_json("summary.json", figures)
+        folder.write_json("summary.json", result.summary)
         if record:
             folder.write_text("recording.html", meshcat.StaticHtml())
     return folder.final_path

@@ -353,6 +353,8 @@ class HarvestConfig:
 
     pre_grasp_distance: float = 0.12
     view_distance: float = 0.22
+    #: Time for the head to turn to the row before the first head-camera detection [s].
+    head_settle_time: float = 1.5
     perception_timeout: float = 3.0
     motion_timeout: float = 20.0
     grip_time: float = 0.8
@@ -381,6 +383,8 @@ class HarvestConfig:
 class Scenario:
     """One runnable experiment (``configs/scenarios/NAME.yaml``)."""
 
+    #: ``hold`` (the station at home, zero commands) or ``harvest`` (the whole architecture).
+    experiment: str = "hold"
     robot_config: str = "robot.yaml"
     controller_config: str = "controller.yaml"
     duration: float = 2.0
@@ -402,6 +406,8 @@ class Scenario:
             raise ValueError("initial_base_pose: expected [x, y, yaw] in m, m, rad")
         if not self.recording_fps > 0:
             raise ValueError(f"recording_fps: expected > 0, got {self.recording_fps}")
+        if self.experiment not in ("hold", "harvest"):
+            raise ValueError(f"experiment: expected hold or harvest, got {self.experiment!r}")
         if self.perception not in ("rendered", "scripted"):
             raise ValueError(f"perception: expected rendered or scripted, got {self.perception!r}")
         if not 0 < self.velocity_scale <= 1:

@@ -335,6 +335,12 @@ class HarvestFSM(LeafSystem):
                 return self._enter(s, t, Phase.DONE, "motion_timeout")
             return self._abandon(context, s, t, "motion_timeout")
 
+        if phase == Phase.DETECT_HEAD and s.perception_id == 1:
+            # Request 1 (at start-up) only warms the renderer up while the head turns to the
+            # row; the first real detection is request 2, once the head has settled.
+            if t < c.head_settle_time:
+                return s
+            return dataclasses.replace(self._request_perception(s), since=t)
         if phase in (Phase.DETECT_HEAD, Phase.DETECT_WRIST):
             answer = self._answer(context, s)
             if answer is None:
