@@ -17,7 +17,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
 
 from canopies_drake.ft_filter import ContactThresholds, FTFilterConfig, PayloadEstimate
 from canopies_drake.hqp.tasks import rotation_to_quaternion
@@ -286,4 +286,134 @@ def build_harvest_diagram(
         )
     diagram = builder.Build()
     diagram.set_name("canopies_harvest")
+    return HarvestDiagram(diagram, station, systems, loggers, visualizer)
+
+
+class SinusoidalPosture(LeafSystem):
+    """Section 6.1.1's lowest-level motion: q_d = 3 sin(2π t / 25) and q̇_d = 0.75 sin(2π t / 25)
+    on every arm joint, the torso held at ``q16_home``'s values (``posture_reference`` layout:
+    q_d (16) then q̇_d (16), torso and arms)."""
+
+    def __init__(self, q16_home: np.ndarray, amplitude=3.0, rate_amplitude=0.75, period=25.0):
+        super().__init__()
+        self._home = np.asarray(q16_home, float)
+        self._args = (amplitude, rate_amplitude, period)
+        self.DeclareVectorOutputPort("posture_reference", 32, self._calc)
+
+    def _calc(self, context, out):
+        amplitude, rate_amplitude, period = self._args
+        s = np.sin(2 * np.pi * context.get_time() / period)
+        q = self._home.copy()
+        q[2:] = amplitude * s
+        rate = np.zeros(16)
+        rate[2:] = rate_amplitude * s
+        out.SetFromVector(np.concatenate((q, rate)))
+
+
+def build_lab_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> HarvestDiagram:
+    """Section 6.1's laboratory validations: the station, measured tool poses, a trajectory
+    generator holding both tools where they start, the wrist F/T filters, the HQP controller
+    with the scenario's hierarchy, and the operator's scripted pushes; for ``kind: safety`` the
+    sinusoidal posture target. No perception and no FSM: the arms in ``lab.guided`` are
+    hand-guided for the whole run."""
+    robot, controller = resolve(scenario)
+    builder = DiagramBuilder()
+    station = make_simulated_station(scenario, robot)
+    S = builder.AddNamedSystem("station", station.diagram)
+    home = home_positions(robot, scenario.initial_base_pose)
+    q = S.GetOutputPort("joint_position_measured")
+    ee = builder.AddNamedSystem("end_effector_poses", EndEffectorPoses(robot))
+    builder.Connect(q, ee.GetInputPort("joint_position_measured"))
+    trajectory = builder.AddNamedSystem(
+        "trajectory_generator", TrajectoryGenerator(period=controller.period)
+    )
+    ctrl = builder.AddNamedSystem(
+        "hqp_controller",
+        HQPControllerSystem(robot, controller, home, scenario.hierarchy, scenario.velocity_scale),
+    )
+    builder.Connect(q, ctrl.GetInputPort("joint_position_measured"))
+    builder.Connect(
+        ctrl.GetOutputPort("joint_velocity_command"), S.GetInputPort("joint_velocity_command")
+    )
+    mode = builder.AddNamedSystem(
+        "mode", ConstantVectorSource(np.array([float(s in scenario.lab.guided) for s in SIDES]))
+    )
+    builder.Connect(mode.get_output_port(), ctrl.GetInputPort("mode"))
+    if scenario.lab.kind == "safety":
+        posture = builder.AddNamedSystem("sinusoidal_posture", SinusoidalPosture(home[3:]))
+        builder.Connect(posture.get_output_port(), ctrl.GetInputPort("posture_reference"))
+    operator = builder.AddNamedSystem(
+        "human_operator", HumanOperator(OperatorConfig(), scenario.lab.pushes)
+    )
+    zeros = builder.AddNamedSystem("zeros", ConstantVectorSource(np.zeros(2)))
+    builder.Connect(zeros.get_output_port(), S.GetInputPort("head_position_command"))
+    ft_config = FTFilterConfig()
+    filters = {}
+    for s in SIDES:
+        f = filters[s] = builder.AddNamedSystem(
+            f"ft_filter_{s}",
+            WristFTFilter(
+                robot,
+                s,
+                nominal_payload(station.plant, station.robot, s),
+                noise_thresholds(scenario, ft_config),
+                ft_config,
+            ),
+        )
+        builder.Connect(S.GetOutputPort(f"wrench_S_{s}"), f.GetInputPort("wrench_S"))
+        builder.Connect(q, f.GetInputPort("joint_position_measured"))
+        builder.Connect(
+            f.GetOutputPort("wrench_W_external"), ctrl.GetInputPort(f"wrench_W_external_{s}")
+        )
+        X = ee.GetOutputPort(f"X_WE_measured_{s}")
+        builder.Connect(X, trajectory.GetInputPort(f"X_WE_measured_{s}"))
+        builder.Connect(X, operator.GetInputPort(f"X_WE_measured_{s}"))
+        for n in ("pose_desired", "V_WE_desired", "A_WE_desired"):
+            builder.Connect(trajectory.GetOutputPort(f"{n}_{s}"), ctrl.GetInputPort(f"{n}_{s}"))
+        builder.Connect(
+            operator.GetOutputPort(f"wrench_external_W_{s}"),
+            S.GetInputPort(f"wrench_external_W_{s}"),
+        )
+        tools = builder.AddNamedSystem(f"tools_{s}", ConstantVectorSource(np.zeros(2)))
+        builder.Connect(tools.get_output_port(), S.GetInputPort(f"tool_command_{s}"))
+        target = builder.AddNamedSystem(f"no_target_{s}", ConstantVectorSource(np.zeros(3)))
+        builder.Connect(target.get_output_port(), operator.GetInputPort(f"target_W_{s}"))
+    logs = {
+        "joint_position_measured": q,
+        "joint_velocity_measured": S.GetOutputPort("joint_velocity_measured"),
+        "joint_velocity_command": ctrl.GetOutputPort("joint_velocity_command"),
+        "cbf_values": ctrl.GetOutputPort("cbf_values"),
+        "level_violations": ctrl.GetOutputPort("level_violations"),
+        "solver_status": ctrl.GetOutputPort("solver_status"),
+        "mode": mode.get_output_port(),
+    }
+    for s in SIDES:
+        logs[f"wrench_S_{s}"] = S.GetOutputPort(f"wrench_S_{s}")
+        logs[f"wrench_W_external_{s}"] = filters[s].GetOutputPort("wrench_W_external")
+        logs[f"contact_{s}"] = filters[s].GetOutputPort("contact")
+        logs[f"pose_measured_{s}"] = ee.GetOutputPort(f"pose_measured_{s}")
+        logs[f"pose_desired_{s}"] = trajectory.GetOutputPort(f"pose_desired_{s}")
+        logs[f"operator_wrench_{s}"] = operator.GetOutputPort(f"wrench_external_W_{s}")
+    loggers = {name: LogVectorOutput(port, builder, LOG_PERIOD) for name, port in logs.items()}
+    for name, logger in loggers.items():
+        logger.set_name(f"log_{name}")
+    visualizer = None
+    if meshcat is not None:
+        visualizer = MeshcatVisualizer.AddToBuilder(
+            builder,
+            S.GetOutputPort("query_object"),
+            meshcat,
+            MeshcatVisualizerParams(
+                role=Role.kIllustration, publish_period=1 / scenario.recording_fps
+            ),
+        )
+    diagram = builder.Build()
+    diagram.set_name(f"canopies_lab_{scenario.lab.kind}")
+    systems = {
+        "station": S,
+        "hqp_controller": ctrl,
+        "human_operator": operator,
+        "end_effector_poses": ee,
+        **{f"ft_filter_{s}": filters[s] for s in SIDES},
+    }
     return HarvestDiagram(diagram, station, systems, loggers, visualizer)

@@ -114,6 +114,12 @@ def simulate(scenario: Scenario, meshcat: Meshcat | None = None) -> Run:
         h = build_harvest_diagram(scenario, meshcat)
         diagram, station, loggers, visualizer = h.diagram, h.station, h.loggers, h.visualizer
         fsm = h.systems["harvest_fsm"]
+    elif scenario.experiment == "lab":
+        from canopies_drake.diagram import build_lab_diagram
+
+        h = build_lab_diagram(scenario, meshcat)
+        diagram, station, loggers, visualizer = h.diagram, h.station, h.loggers, h.visualizer
+        fsm = None
     else:
         diagram, station, loggers, visualizer, fsm = _hold_diagram(scenario, meshcat)
         h = None
@@ -152,6 +158,8 @@ def simulate(scenario: Scenario, meshcat: Meshcat | None = None) -> Run:
     }
     if scenario.experiment == "harvest":
         summary.update(_harvest_summary(scenario, robot, station, context, arrays, events, h))
+    elif scenario.experiment == "lab":
+        summary.update(_lab_summary(scenario, robot, context, arrays, h))
     else:
         home = home_positions(robot, scenario.initial_base_pose)
         q = arrays["joint_position_measured"]
@@ -169,7 +177,9 @@ def _bunch_in_box(station: Station, context, index: int) -> bool:
     return bool(abs(p[0]) < 0.2 and abs(p[1]) < 0.25 and 0.0 < p[2] < 0.35)
 
 
-def _harvest_summary(scenario, robot, station, context, arrays, events, h) -> dict:
+def _safety_figures(robot, context, arrays, h) -> dict:
+    """Minimum CBF value per safety task (m or rad above its threshold), the largest joint
+    limit excess (rad or m) and the solver's record."""
     ctrl = h.systems["hqp_controller"]
     names = ctrl.cbf_names
     thresholds = ctrl.GetOutputPort("cbf_thresholds").Eval(ctrl.GetMyContextFromRoot(context))
@@ -184,15 +194,33 @@ def _harvest_summary(scenario, robot, station, context, arrays, events, h) -> di
     hi = np.array([j.position[1] for j in robot.joints])
     excess = float(np.max(np.maximum(q - hi, lo - q).clip(min=0.0)))
     status = arrays["solver_status"]
+    return {
+        "min_cbf_margin_m": margins,
+        "cbf_thresholds_m": {
+            n: float(t) for n, t in zip(names, thresholds, strict=True) if n.endswith("[0]")
+        },
+        "largest_limit_excess": excess,
+        "safety_respected": bool(
+            all(m is None or m > -CBF_TOLERANCE for m in margins.values()) and excess < 1e-3
+        ),
+        "solver_status_counts": {
+            str(int(k)): int(n)
+            for k, n in zip(*np.unique(status[:, 0], return_counts=True), strict=True)
+        },
+        "tick_time_median_us": float(np.median(status[:, 2]) * 1e6),
+        "tick_time_p99_us": float(np.percentile(status[:, 2], 99) * 1e6),
+    }
+
+
+def _harvest_summary(scenario, robot, station, context, arrays, events, h) -> dict:
+    figures = _safety_figures(robot, context, arrays, h)
     kinds = [e["kind"] for e in events]
     in_box = [_bunch_in_box(station, context, i) for i in range(len(station.bunches))]
     help_order = [k for k in kinds if k in ("help_request", "guided_end", "cut", "release")]
     verdict = {
         "bunches_in_box": int(sum(in_box)),
         "all_bunches_in_box": bool(all(in_box)) if in_box else False,
-        "safety_respected": bool(
-            all(m is None or m > -CBF_TOLERANCE for m in margins.values()) and excess < 1e-3
-        ),
+        "safety_respected": figures.pop("safety_respected"),
         "finished": bool(events and events[-1]["phase"] == "done"),
     }
     if "help_request" in kinds:
@@ -208,20 +236,77 @@ def _harvest_summary(scenario, robot, station, context, arrays, events, h) -> di
     return {
         "verdict": verdict,
         "bunches": {b.config.name: in_box[i] for i, b in enumerate(station.bunches)},
-        "min_cbf_margin_m": margins,
-        "cbf_thresholds_m": {
-            n: float(t) for n, t in zip(names, thresholds, strict=True) if n.endswith("[0]")
-        },
-        "largest_limit_excess": excess,
-        "solver_status_counts": {
-            str(int(k)): int(n)
-            for k, n in zip(*np.unique(status[:, 0], return_counts=True), strict=True)
-        },
-        "tick_time_median_us": float(np.median(status[:, 2]) * 1e6),
-        "tick_time_p99_us": float(np.percentile(status[:, 2], 99) * 1e6),
+        **figures,
         "event_times_s": times,
         "no_contact_before_return_s": guided[0].get("no_contact_s") if guided else None,
     }
+
+
+def _at(arrays, t: float) -> int:
+    return int(np.searchsorted(arrays["t"], t))
+
+
+def _lab_summary(scenario, robot, context, arrays, h) -> dict:
+    """Section 6.1's claims as figures and a verdict (see each kind's docstring in
+    :class:`canopies_drake.scenarios.LabConfig`)."""
+    figures = _safety_figures(robot, context, arrays, h)
+    verdict = {"safety_respected": figures.pop("safety_respected")}
+    kind = scenario.lab.kind
+    pushes = scenario.lab.pushes
+    if kind == "hand_guiding":
+        windows = []
+        for k, push in enumerate(pushes):
+            side = push.side
+            p = arrays[f"pose_measured_{side}"][:, :3]
+            i0, i1 = _at(arrays, push.t_start), _at(arrays, push.t_end) - 1
+            d = np.asarray(push.force_W) / np.linalg.norm(push.force_W)
+            moved = float((p[i1] - p[i0]) @ d)
+            tail = slice(_at(arrays, push.t_end - 0.5), i1 + 1)
+            speed = float(np.max(np.linalg.norm(np.diff(p[tail], axis=0), axis=1)) / LOG_PERIOD)
+            cbf = arrays["cbf_values"][tail]
+            active = float(np.min(cbf[np.isfinite(cbf)])) if np.isfinite(cbf).any() else None
+            windows.append(
+                {
+                    "moved_along_push_m": moved,
+                    "final_speed_m_s": speed,
+                    "closest_cbf_m": active,
+                    "free_space": k == 0,
+                }
+            )
+        figures["pushes"] = windows
+        verdict["moves_with_the_push_in_free_space"] = bool(
+            windows and windows[0]["moved_along_push_m"] > 0.1
+        )
+        verdict["stops_at_each_constraint"] = bool(
+            all(
+                w["final_speed_m_s"] < 0.02
+                and w["closest_cbf_m"] is not None
+                and w["closest_cbf_m"] < 0.02
+                for w in windows[1:]
+            )
+        )
+    elif kind == "posture":
+        side = pushes[0].side if pushes else "right"
+        rests = [pushes[0].t_start - 0.1] + [
+            (p.t_end + (pushes[k + 1].t_start if k + 1 < len(pushes) else scenario.duration)) / 2
+            + 0.4
+            * ((pushes[k + 1].t_start if k + 1 < len(pushes) else scenario.duration) - p.t_end)
+            / 2
+            for k, p in enumerate(pushes)
+        ]
+        q = arrays["joint_position_measured"][:, 3:]
+        p = arrays[f"pose_measured_{side}"][:, :3]
+        first = _at(arrays, rests[0])
+        drift = [float(np.max(np.abs(q[_at(arrays, t)] - q[first]))) for t in rests[1:]]
+        back = [float(np.linalg.norm(p[_at(arrays, t)] - p[first])) for t in rests[1:]]
+        figures.update(
+            {"rest_times_s": rests, "internal_drift_rad": drift, "tool_return_error_m": back}
+        )
+        verdict["tool_returns_after_each_release"] = bool(back and max(back) < 0.005)
+        if "posture" in scenario.hierarchy:
+            verdict["same_internal_configuration"] = bool(drift and max(drift) < 0.02)
+    verdict["pass"] = all(verdict.values())
+    return {"verdict": verdict, **figures}
 
 
 def run(

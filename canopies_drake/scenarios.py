@@ -15,6 +15,7 @@ import numpy as np
 
 from canopies_drake.config import CONFIGS_DIR, ConfigError, check_interval, load_typed
 from canopies_drake.joint_order import ARM_JOINTS, MEASURED_JOINTS, TORSO_JOINTS
+from canopies_drake.systems.human_operator import Push
 
 INF = math.inf
 
@@ -380,10 +381,31 @@ class HarvestConfig:
 
 
 @dataclass
+class LabConfig:
+    """The laboratory experiments of Section 6.1 (``experiment: lab``): ``kind`` is ``safety``
+    (6.1.1: a sinusoidal joint motion at the lowest level against the safety tasks),
+    ``hand_guiding`` (6.1.2: scripted pushes on a hand-guided tool) or ``posture`` (6.1.3:
+    pushes and releases under the admittance, with or without the posture level). ``guided``
+    lists the arms in hand-guiding mode; ``pushes`` are the operator's scripted pushes."""
+
+    kind: str = "safety"
+    guided: list[str] = field(default_factory=list)
+    pushes: list[Push] = field(default_factory=list)
+
+    def validate(self) -> None:
+        if self.kind not in ("safety", "hand_guiding", "posture"):
+            raise ValueError(f"kind: expected safety, hand_guiding or posture, got {self.kind!r}")
+        for side in self.guided:
+            if side not in ("left", "right"):
+                raise ValueError(f"guided: unknown arm {side!r}, expected left or right")
+
+
+@dataclass
 class Scenario:
     """One runnable experiment (``configs/scenarios/NAME.yaml``)."""
 
-    #: ``hold`` (the station at home, zero commands) or ``harvest`` (the whole architecture).
+    #: ``hold`` (the station at home, zero commands), ``harvest`` (the whole architecture) or
+    #: ``lab`` (Section 6.1's validations: controller, filters and scripted pushes, no FSM).
     experiment: str = "hold"
     robot_config: str = "robot.yaml"
     controller_config: str = "controller.yaml"
@@ -398,6 +420,7 @@ class Scenario:
     harvest: HarvestConfig = field(default_factory=HarvestConfig)
     #: "rendered" (RgbdSensor label and depth images) or "scripted" (ground truth + flags).
     perception: str = "rendered"
+    lab: LabConfig = field(default_factory=LabConfig)
 
     def validate(self) -> None:
         if not self.duration > 0:
@@ -406,8 +429,10 @@ class Scenario:
             raise ValueError("initial_base_pose: expected [x, y, yaw] in m, m, rad")
         if not self.recording_fps > 0:
             raise ValueError(f"recording_fps: expected > 0, got {self.recording_fps}")
-        if self.experiment not in ("hold", "harvest"):
-            raise ValueError(f"experiment: expected hold or harvest, got {self.experiment!r}")
+        if self.experiment not in ("hold", "harvest", "lab"):
+            raise ValueError(
+                f"experiment: expected hold, harvest or lab, got {self.experiment!r}"
+            )
         if self.perception not in ("rendered", "scripted"):
             raise ValueError(f"perception: expected rendered or scripted, got {self.perception!r}")
         if not 0 < self.velocity_scale <= 1:
