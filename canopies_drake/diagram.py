@@ -343,7 +343,9 @@ def build_lab_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Har
         posture = builder.AddNamedSystem("sinusoidal_posture", SinusoidalPosture(home[3:]))
         builder.Connect(posture.get_output_port(), ctrl.GetInputPort("posture_reference"))
     operator = builder.AddNamedSystem(
-        "human_operator", HumanOperator(OperatorConfig(), scenario.lab.pushes)
+        # A lab operator leans in harder than one guiding a tool to a peduncle (30 N).
+        "human_operator",
+        HumanOperator(OperatorConfig(stiffness=150.0, max_force=30.0), scenario.lab.pushes),
     )
     zeros = builder.AddNamedSystem("zeros", ConstantVectorSource(np.zeros(2)))
     builder.Connect(zeros.get_output_port(), S.GetInputPort("head_position_command"))

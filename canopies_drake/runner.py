@@ -259,7 +259,8 @@ def _lab_summary(scenario, robot, context, arrays, h) -> dict:
             side = push.side
             p = arrays[f"pose_measured_{side}"][:, :3]
             i0, i1 = _at(arrays, push.t_start), _at(arrays, push.t_end) - 1
-            d = np.asarray(push.force_W) / np.linalg.norm(push.force_W)
+            direction = (np.asarray(push.toward_W) - p[i0]) if push.toward_W else push.force_W
+            d = np.asarray(direction, float) / np.linalg.norm(direction)
             moved = float((p[i1] - p[i0]) @ d)
             tail = slice(_at(arrays, push.t_end - 0.5), i1 + 1)
             speed = float(np.max(np.linalg.norm(np.diff(p[tail], axis=0), axis=1)) / LOG_PERIOD)

@@ -81,13 +81,17 @@ class OperatorConfig:
 @dataclass
 class Push:
     """A scripted push on ``side``'s tool at its TCP over [t_start, t_end) (simulation time, s):
-    force ``force_W`` [N] and torque ``torque_W`` [N·m], both in W."""
+    force ``force_W`` [N] and torque ``torque_W`` [N·m], both in W. With ``toward_W`` (a point
+    in W, m) the operator instead pulls the tool toward that point with the guidance law
+    (stiffness, damping, ``max_force`` of :class:`OperatorConfig`), the way a person pushes a
+    tool at something: when a constraint stops the tool, the pull keeps pointing into it."""
 
     t_start: float = 0.0
     t_end: float = 0.0
     side: str = "right"
     force_W: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     torque_W: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    toward_W: list[float] = field(default_factory=list)
 
     def validate(self) -> None:
         if self.side not in SIDES:
@@ -96,6 +100,8 @@ class Push:
             raise ValueError(f"t_end: expected >= t_start = {self.t_start}, got {self.t_end}")
         if len(self.force_W) != 3 or len(self.torque_W) != 3:
             raise ValueError("force_W/torque_W: expected [x, y, z]")
+        if len(self.toward_W) not in (0, 3):
+            raise ValueError("toward_W: expected [] or a point [x, y, z] in W, m")
 
     def wrench(self) -> np.ndarray:
         """[f; τ] (6)."""
@@ -189,7 +195,16 @@ class HumanOperator(LeafSystem):
         self._pushes = list(pushes)
         for push in self._pushes:
             push.validate()
-        self._push_wrenches = [(p.t_start, p.t_end, p.side, p.wrench()) for p in self._pushes]
+        self._push_wrenches = [
+            (
+                p.t_start,
+                p.t_end,
+                p.side,
+                p.wrench(),
+                np.asarray(p.toward_W, float) if p.toward_W else None,
+            )
+            for p in self._pushes
+        ]
 
         # mode: phase, side, time the phase started, time aligned since (NaN: not aligned),
         # last sample of help_request (requested, side).
@@ -259,16 +274,17 @@ class HumanOperator(LeafSystem):
             tcps[side] = (p, v)
         return tcps
 
-    def _guide(self, context, side, tcps):
-        """(f, |e|, aligned) of the spring–damper on ``side``'s tool."""
+    def _guide(self, context, side, tcps, target=None):
+        """(f, |e|, aligned) of the spring–damper on ``side``'s tool toward ``target`` (default:
+        the ``target_W_{side}`` input)."""
         if side not in tcps:
             raise RuntimeError(f"HumanOperator: X_WE_measured_{side} must be connected to guide")
-        if not self._target[side].HasValue(context):
+        if target is None and not self._target[side].HasValue(context):
             raise RuntimeError(f"HumanOperator: target_W_{side} must be connected to guide")
         cfg = self._config
         p, v = tcps[side]
         v = np.zeros(3) if v is None else v
-        e = self._target[side].Eval(context) - p
+        e = (self._target[side].Eval(context) if target is None else target) - p
         f = cfg.stiffness * e - cfg.damping * v
         norm = np.linalg.norm(f)
         if norm > cfg.max_force:
@@ -306,9 +322,12 @@ class HumanOperator(LeafSystem):
             else:
                 wrenches[side][:3] = f
                 force = float(np.linalg.norm(f))
-        for t_start, t_end, side, wrench in self._push_wrenches:
+        for t_start, t_end, side, wrench, toward in self._push_wrenches:
             if t_start - _TIME_EPS <= t < t_end - _TIME_EPS:
-                wrenches[side] += wrench
+                if toward is None:
+                    wrenches[side] += wrench
+                else:
+                    wrenches[side][:3] += self._guide(context, side, tcps, toward)[0]
 
         mode[:] = [phase, side_index, t_phase, aligned_since, float(requested), index]
         for side in SIDES:
