@@ -1,6 +1,7 @@
 """Wrist F/T pre-processing (Section 6.1.2): payload compensation, low-pass, contact detection.
 
-Plain numpy; :mod:`canopies_drake.systems.ft_filter` wraps it as a Drake system.
+Plain numpy, with the per-sample steps (one compensation, low-pass and detector step, the external
+wrench) as numba kernels that :mod:`canopies_drake.systems.ft_filter` runs at every tick.
 
 Sensor convention (see :mod:`canopies_drake.station.wrist_ft`): a reading ``wrench_S`` = [f; τ]
 (N, N·m) is the wrench the tool exerts on the wrist, expressed in the sensor frame S
@@ -40,6 +41,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Self
 
+import numba
 import numpy as np
 
 #: Gravity in W (m/s²), the station's.
@@ -154,6 +156,23 @@ class PayloadEstimate:
         return np.asarray(wrench_S, float) - self.predict(R_WS)
 
 
+@numba.njit(cache=True)
+def compensate_sample(R_WS, wrench_S, mass, com_S, force_bias, torque_bias, out) -> None:
+    """out = :meth:`PayloadEstimate.compensate` of one reading at one 3 x 3 orientation R_WS,
+    for a payload given by its fields (the Drake system's per-tick path)."""
+    w = np.empty(3)
+    for i in range(3):
+        w[i] = mass * (
+            R_WS[0, i] * GRAVITY_W[0] + R_WS[1, i] * GRAVITY_W[1] + R_WS[2, i] * GRAVITY_W[2]
+        )
+    out[0] = wrench_S[0] - (w[0] + force_bias[0])
+    out[1] = wrench_S[1] - (w[1] + force_bias[1])
+    out[2] = wrench_S[2] - (w[2] + force_bias[2])
+    out[3] = wrench_S[3] - (com_S[1] * w[2] - com_S[2] * w[1] + torque_bias[0])
+    out[4] = wrench_S[4] - (com_S[2] * w[0] - com_S[0] * w[2] + torque_bias[1])
+    out[5] = wrench_S[5] - (com_S[0] * w[1] - com_S[1] * w[0] + torque_bias[2])
+
+
 def identify_payload(
     R_WS_list: Sequence,
     wrench_S_list: Sequence,
@@ -250,10 +269,24 @@ def fit_point_from_torque(w: np.ndarray, tau: np.ndarray, p_prior) -> np.ndarray
 def external_wrench_W(R_WS, p_WS, p_WT, wrench_S) -> np.ndarray:
     """h_ext = [f_W; τ_T,W]: a compensated wrench (in S about S's origin) in W, about T."""
     R = R_WS.matrix() if hasattr(R_WS, "matrix") else np.asarray(R_WS, float)
-    w = np.asarray(wrench_S, float)
-    f_W = R @ w[:3]
-    tau_W = R @ w[3:] + np.cross(np.asarray(p_WS, float) - np.asarray(p_WT, float), f_W)
-    return np.concatenate((f_W, tau_W))
+    h = np.empty(6)
+    external_wrench_sample(
+        R, np.asarray(p_WS, float), np.asarray(p_WT, float), np.asarray(wrench_S, float), h
+    )
+    return h
+
+
+@numba.njit(cache=True)
+def external_wrench_sample(R_WS, p_WS, p_WT, wrench_S, out) -> None:
+    """out = :func:`external_wrench_W` for a 3 x 3 R_WS (the kernel both paths run)."""
+    for i in range(3):
+        out[i] = R_WS[i, 0] * wrench_S[0] + R_WS[i, 1] * wrench_S[1] + R_WS[i, 2] * wrench_S[2]
+    r = p_WS - p_WT
+    for i in range(3):
+        out[3 + i] = R_WS[i, 0] * wrench_S[3] + R_WS[i, 1] * wrench_S[4] + R_WS[i, 2] * wrench_S[5]
+    out[3] += r[1] * out[2] - r[2] * out[1]
+    out[4] += r[2] * out[0] - r[0] * out[2]
+    out[5] += r[0] * out[1] - r[1] * out[0]
 
 
 # --- low-pass -------------------------------------------------------------------------------------
@@ -290,13 +323,24 @@ class LowPassFilter:
 
     def step_state(self, state: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(new state, output) for input ``x`` from ``state``, without touching ``self``."""
-        n = self.size
-        y = self.a * state[n:] + self.b * (x + state[:n])
-        return np.concatenate((x, y)), y
+        new = np.empty(2 * self.size)
+        lowpass_step(self.a, self.b, np.asarray(state, float), np.asarray(x, float), new)
+        return new, new[self.size :].copy()
 
     def step(self, x) -> np.ndarray:
         self.state, y = self.step_state(self.state, np.asarray(x, float))
         return y
+
+
+@numba.njit(cache=True)
+def lowpass_step(a, b, state, x, new_state) -> None:
+    """One step of the low-pass with coefficients (a, b): ``new_state`` = [x, y] from ``state``
+    = [x_prev, y_prev] (``new_state`` may be ``state``)."""
+    n = len(x)
+    for i in range(n):
+        y = a * state[n + i] + b * (x[i] + state[i])
+        new_state[i] = x[i]
+        new_state[n + i] = y
 
 
 # --- contact detection ----------------------------------------------------------------------------
@@ -338,8 +382,8 @@ class ContactDetector:
         self.thresholds = thresholds
         self.release = config.hysteresis * np.asarray(thresholds.threshold)
         # Consecutive samples needed, at least one: a condition lasting t covers t / period ticks.
-        self._enter = max(1, math.ceil(config.min_contact_time / period - 1e-9))
-        self._leave = max(1, math.ceil(config.min_release_time / period - 1e-9))
+        self.enter_samples = max(1, math.ceil(config.min_contact_time / period - 1e-9))
+        self.leave_samples = max(1, math.ceil(config.min_release_time / period - 1e-9))
         self.state = np.zeros(2)
 
     def reset(self) -> None:
@@ -347,18 +391,47 @@ class ContactDetector:
 
     def step_state(self, state: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, bool]:
         """(new state, in contact) for the filtered compensated wrench ``w`` (6)."""
-        d = np.abs(np.asarray(w, float) - self.thresholds.mean)
-        in_contact, count = bool(state[0] > 0.5), state[1]
-        if not in_contact:
-            count = count + 1 if np.any(d > self.thresholds.threshold) else 0
-            if count >= self._enter:
-                in_contact, count = True, 0
-        else:
-            count = count + 1 if np.all(d < self.release) else 0
-            if count >= self._leave:
-                in_contact, count = False, 0
-        return np.array([float(in_contact), count]), in_contact
+        new = np.empty(2)
+        contact = detector_step(
+            np.asarray(state, float),
+            np.asarray(w, float),
+            np.asarray(self.thresholds.mean, float),
+            np.asarray(self.thresholds.threshold, float),
+            self.release,
+            self.enter_samples,
+            self.leave_samples,
+            new,
+        )
+        return new, contact
 
     def step(self, w) -> bool:
         self.state, contact = self.step_state(self.state, w)
         return contact
+
+
+@numba.njit(cache=True)
+def detector_step(state, w, mean, threshold, release, enter, leave, new_state) -> bool:
+    """One step of the detector (see :class:`ContactDetector`): writes ``new_state`` from
+    ``state`` (it may be ``state``) and returns whether it is in contact. An axis is above when
+    |w − mean| > ``threshold``; entering takes ``enter`` samples with some axis above, leaving
+    ``leave`` samples with every axis below ``release``."""
+    in_contact, count = state[0] > 0.5, state[1]
+    if not in_contact:
+        above = False
+        for i in range(len(w)):
+            if abs(w[i] - mean[i]) > threshold[i]:
+                above = True
+        count = count + 1.0 if above else 0.0
+        if count >= enter:
+            in_contact, count = True, 0.0
+    else:
+        below = True
+        for i in range(len(w)):
+            if not abs(w[i] - mean[i]) < release[i]:
+                below = False
+        count = count + 1.0 if below else 0.0
+        if count >= leave:
+            in_contact, count = False, 0.0
+    new_state[0] = 1.0 if in_contact else 0.0
+    new_state[1] = count
+    return in_contact

@@ -430,9 +430,7 @@ class Scenario:
         if not self.recording_fps > 0:
             raise ValueError(f"recording_fps: expected > 0, got {self.recording_fps}")
         if self.experiment not in ("hold", "harvest", "lab"):
-            raise ValueError(
-                f"experiment: expected hold, harvest or lab, got {self.experiment!r}"
-            )
+            raise ValueError(f"experiment: expected hold, harvest or lab, got {self.experiment!r}")
         if self.perception not in ("rendered", "scripted"):
             raise ValueError(f"perception: expected rendered or scripted, got {self.perception!r}")
         if not 0 < self.velocity_scale <= 1:

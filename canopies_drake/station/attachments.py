@@ -11,7 +11,8 @@ Both springs act at the bunch's centre of mass, so translation and rotation deco
 gains follow from a chosen natural frequency: k = m ω², c = 2 ζ m ω (and I ω², 2 ζ I ω for the
 rotation, with the smallest central moment I). The forces are computed from the state at the
 start of each plant step (explicit), so ω h must stay well below 1 (h the step): the default
-ω = 60 rad/s gives ω h = 0.12 at h = 2 ms and a gravity sag g/ω² ≈ 3 mm.
+ω = 60 rad/s gives ω h = 0.12 at h = 2 ms and a gravity sag g/ω² ≈ 3 mm. The spring–damper
+wrenches run at every plant step, so they are numba kernels on the plant state.
 
 The human operator's hand pushes on each tool through ``wrench_external_W_{side}``:
 [f; τ] in W (N, N·m), applied at T.
@@ -19,8 +20,10 @@ The human operator's hand pushes on each tool through ``wrench_external_W_{side}
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
-from pydrake.common.eigen_geometry import Quaternion
 from pydrake.common.value import AbstractValue
 from pydrake.math import RotationMatrix
 from pydrake.multibody.math import SpatialForce
@@ -73,7 +76,6 @@ class BunchAttachments(LeafSystem):
         super().__init__()
         self._plant = plant
         self._plant_context = plant.CreateDefaultContext()
-        self._omega, self._zeta = natural_frequency, damping_ratio
         self._radius = capture_radius
         bodies = [plant.GetBodyByName(b.body_name, b.model_instance) for b in bunches]
         self._bunch_bodies = [b.index() for b in bodies]
@@ -82,10 +84,14 @@ class BunchAttachments(LeafSystem):
         self._iq = [b.floating_positions_start() for b in bodies]
         self._iv = [nq + b.floating_velocities_start_in_v() for b in bodies]
         self._anchors = [np.asarray(b.config.peduncle_top, float) for b in bunches]
-        self._mass = [b.config.mass for b in bunches]
         props = [bunch_mass_properties(b.config) for b in bunches]
         self._p_PC = [p for p, _ in props]
-        self._inertia = [i for _, i in props]
+        w, z = natural_frequency, damping_ratio
+        # Per bunch: (k, c) of the translation, (k, c) of the rotation.
+        self._gains = [
+            (b.config.mass * w * w, 2 * z * b.config.mass * w, i * w * w, 2 * z * i * w)
+            for b, (_, i) in zip(bunches, props, strict=True)
+        ]
         self._tools, self._R_BT, self._p_BT = {}, {}, {}
         for side in SIDES:
             tcp = plant.GetFrameByName(f"{side}_tcp", robot_instance)
@@ -99,6 +105,14 @@ class BunchAttachments(LeafSystem):
         self._cutter_q = {
             s: plant.GetJointByName(f"{s}_cutter", robot_instance).position_start() for s in SIDES
         }
+        tool_bodies = {side: self._tools[side].index() for side in SIDES}
+        on_bunches = list(zip(self._bunch_bodies, self._p_PC, strict=True))
+        self._vine_applied = [_applied(b, p) for b, p in on_bunches]
+        self._grasp_applied = [_applied(b, p) for b, p in on_bunches]
+        self._tool_applied = {
+            side: [_applied(tool_bodies[side], np.zeros(3)) for _ in bunches] for side in SIDES
+        }
+        self._push_applied = {side: _applied(tool_bodies[side], self._p_BT[side]) for side in SIDES}
         n = len(bunches)
         initial = np.tile([1.0, 0.0, 1.0, 0.0, 0.0, 0.0], n)
         self._state = self.DeclareDiscreteState(BasicVector(initial))
@@ -123,19 +137,18 @@ class BunchAttachments(LeafSystem):
         cut = {s: x[self._cutter_q[s]] / CUTTER_STROKE for s in SIDES}
         return grip, cut
 
-    def _bunch(self, x, k):
-        """(R_WP, p_WP, ω_WP, v_WP) of bunch k from the plant state x."""
-        iq, iv = self._iq[k], self._iv[k]
-        return _matrix(x[iq : iq + 4]), x[iq + 4 : iq + 7], x[iv : iv + 3], x[iv + 3 : iv + 6]
+    def _bunch_pose(self, x, k):
+        """(R_WP, p_WP) of bunch k from the plant state x."""
+        iq = self._iq[k]
+        return _matrix(x[iq : iq + 4]), x[iq + 4 : iq + 7]
 
-    def _tool(self, x, side, with_velocity=False):
-        """(R_WB, p_WB[, ω_WB, v_WB]) of ``side``'s tool body, by kinematics on the plant."""
-        plant, context = self._plant, self._plant_context
-        plant.SetPositionsAndVelocities(context, x)
-        X_WB = self._tools[side].EvalPoseInWorld(context)
+    def _tool(self, side, with_velocity=False):
+        """(R_WB, p_WB[, ω_WB, v_WB]) of ``side``'s tool body, by kinematics on the plant
+        context (set it to the plant state first)."""
+        X_WB = self._tools[side].EvalPoseInWorld(self._plant_context)
         out = (X_WB.rotation().matrix(), X_WB.translation())
         if with_velocity:
-            V_WB = self._tools[side].EvalSpatialVelocityInWorld(context)
+            V_WB = self._tools[side].EvalSpatialVelocityInWorld(self._plant_context)
             out += (V_WB.rotational(), V_WB.translational())
         return out
 
@@ -147,29 +160,35 @@ class BunchAttachments(LeafSystem):
     def _update(self, context, discrete_state):
         x = self._plant_state.Eval(context)
         grip, cut = self._closures(x)
-        state = discrete_state.get_mutable_vector(self._state).get_mutable_value()
-        prev = discrete_state.get_mutable_vector(self._prev_closed).get_mutable_value()
+        state = discrete_state.get_mutable_value(self._state)
+        prev = discrete_state.get_mutable_value(self._prev_closed)
         closing = {}
         for i, side in enumerate(SIDES):
             closed = grip[side] >= GRIP_CLOSED
             closing[side] = closed and prev[i] < 0.5
             prev[i] = float(closed)
+        # Only a closing gripper or a closed cutter acts near a peduncle: only their TCPs matter.
         tcps = {}
-        for side in SIDES:
-            R_WB, p_WB = self._tool(x, side)
+        active = [side for side in SIDES if closing[side] or cut[side] >= CUT_CLOSED]
+        if active:
+            self._plant.SetPositionsAndVelocities(self._plant_context, x)
+        for side in active:
+            R_WB, p_WB = self._tool(side)
             tcps[side] = (R_WB @ self._R_BT[side], p_WB + R_WB @ self._p_BT[side])
         for k in range(len(self._bunch_bodies)):
             s = state[k * _STATE_PER_BUNCH : (k + 1) * _STATE_PER_BUNCH]
-            R_WP, p_WP, _, _ = self._bunch(x, k)
-            p_WG = p_WP + R_WP @ P_PG
+            if active:
+                R_WP, p_WP = self._bunch_pose(x, k)
+                p_WG = p_WP + R_WP @ P_PG
             for i, side in enumerate(SIDES):
-                R_WT, p_WT = tcps[side]
-                near = np.linalg.norm(p_WT - p_WG) <= self._radius
-                if near and cut[side] >= CUT_CLOSED:
-                    s[0] = 0.0
-                if near and closing[side] and s[1] == 0:
-                    s[1] = i + 1
-                    s[2:6] = RotationMatrix(R_WT.T @ R_WP).ToQuaternion().wxyz()
+                if side in tcps:
+                    R_WT, p_WT = tcps[side]
+                    near = np.linalg.norm(p_WT - p_WG) <= self._radius
+                    if near and cut[side] >= CUT_CLOSED:
+                        s[0] = 0.0
+                    if near and closing[side] and s[1] == 0:
+                        s[1] = i + 1
+                        s[2:6] = RotationMatrix(R_WT.T @ R_WP).ToQuaternion().wxyz()
                 if s[1] == i + 1 and grip[side] < GRIP_OPEN:
                     s[1] = 0
 
@@ -177,75 +196,152 @@ class BunchAttachments(LeafSystem):
         s = context.get_discrete_state(self._state).value().reshape(-1, _STATE_PER_BUNCH)
         output.SetFromVector(s[:, :2].ravel())
 
-    def _gains(self, k):
-        m, i, w, z = self._mass[k], self._inertia[k], self._omega, self._zeta
-        return m * w * w, 2 * z * m * w, i * w * w, 2 * z * i * w
-
     def _calc_forces(self, context, output):
-        # Plain numpy on 3-vectors: this runs every plant step, where pydrake's operators and
-        # np.cross cost more than the arithmetic.
         x = self._plant_state.Eval(context)
         state = context.get_discrete_state(self._state).value().reshape(-1, _STATE_PER_BUNCH)
+        # The applied forces are made once (body and point set); a step sets their wrenches.
         forces = []
-        for k, body in enumerate(self._bunch_bodies):
+        for k in range(len(self._bunch_bodies)):
             on_vine, held = state[k, 0] > 0.5, int(state[k, 1])
-            if not (on_vine or held):
-                continue
-            R_WP, p_WP, w_WP, v_WP = self._bunch(x, k)
-            p_PC = self._p_PC[k]
-            p_WC = p_WP + R_WP @ p_PC
-            v_WC = v_WP + _cross(w_WP, R_WP @ p_PC)
-            kp, kd, kr, cr = self._gains(k)
             if on_vine:  # upright, where it grew
-                f = -kp * (p_WC - (self._anchors[k] + p_PC)) - kd * v_WC
-                tau = -kr * _rotation_vector(R_WP) - cr * w_WP
-                forces.append(_applied(body, p_PC, tau, f))
+                applied = self._vine_applied[k]
+                applied.F_Bq_W = SpatialForce(
+                    _vine_wrench(
+                        x, self._iq[k], self._iv[k], self._p_PC[k], self._anchors[k], self._gains[k]
+                    )
+                )
+                forces.append(applied)
             if held:
                 side = SIDES[held - 1]
-                R_WB, p_WB, w_WB, v_WB = self._tool(x, side, with_velocity=True)
-                R_WT = R_WB @ self._R_BT[side]
-                p_WT = p_WB + R_WB @ self._p_BT[side]
-                # Desired pose of P: G on T, orientation relative to T as at the grasp.
-                R_WP_des = R_WT @ _matrix(state[k, 2:6])
-                p_WC_des = p_WT + R_WP_des @ (p_PC - P_PG)
-                v_W_des = v_WB + _cross(w_WB, p_WC_des - p_WB)
-                f = -kp * (p_WC - p_WC_des) - kd * (v_WC - v_W_des)
-                tau = -kr * _rotation_vector(R_WP @ R_WP_des.T) - cr * (w_WP - w_WB)
-                forces.append(_applied(body, p_PC, tau, f))
+                self._plant.SetPositionsAndVelocities(self._plant_context, x)
+                R_WB, p_WB, w_WB, v_WB = self._tool(side, with_velocity=True)
+                F, p_BC = _grasp_wrench(
+                    x,
+                    self._iq[k],
+                    self._iv[k],
+                    self._p_PC[k],
+                    state[k, 2:6],
+                    R_WB,
+                    p_WB,
+                    w_WB,
+                    v_WB,
+                    self._R_BT[side],
+                    self._p_BT[side],
+                    self._gains[k],
+                )
+                on_bunch, on_tool = self._grasp_applied[k], self._tool_applied[side][k]
+                on_bunch.F_Bq_W = SpatialForce(F)
                 # Equal and opposite on the tool, at the same world point.
-                forces.append(_applied(self._tools[side].index(), R_WB.T @ (p_WC - p_WB), -tau, -f))
+                on_tool.p_BoBq_B, on_tool.F_Bq_W = p_BC, SpatialForce(-F)
+                forces += (on_bunch, on_tool)
         for side in SIDES:
             push = self._pushes[side].Eval(context)
-            if np.any(push):
-                forces.append(
-                    _applied(self._tools[side].index(), self._p_BT[side], push[3:], push[:3])
-                )
+            if push.any():
+                applied = self._push_applied[side]
+                applied.F_Bq_W = SpatialForce(push[3:], push[:3])
+                forces.append(applied)
         output.set_value(forces)
 
 
+@numba.njit(cache=True)
+def _quaternion_matrix(q) -> np.ndarray:
+    """R of the quaternion q = (w, x, y, z), normalised first (Drake's formula)."""
+    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    w, x, y, z = q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm
+    s = 2.0 / (w * w + x * x + y * y + z * z)
+    sx, sy, sz = s * x, s * y, s * z
+    swx, swy, swz = sx * w, sy * w, sz * w
+    sxx, sxy, sxz = sx * x, sy * x, sz * x
+    syy, syz, szz = sy * y, sz * y, sz * z
+    R = np.empty((3, 3))
+    R[0, 0], R[0, 1], R[0, 2] = 1.0 - syy - szz, sxy - swz, sxz + swy
+    R[1, 0], R[1, 1], R[1, 2] = sxy + swz, 1.0 - sxx - szz, syz - swx
+    R[2, 0], R[2, 1], R[2, 2] = sxz - swy, syz + swx, 1.0 - sxx - syy
+    return R
+
+
+@numba.njit(cache=True)
+def _mv(A, b) -> np.ndarray:
+    """A b for 3 x 3 A (numba's @ would need SciPy's BLAS)."""
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = A[i, 0] * b[0] + A[i, 1] * b[1] + A[i, 2] * b[2]
+    return out
+
+
+@numba.njit(cache=True)
+def _mm(A, B) -> np.ndarray:
+    """A B for 3 x 3 matrices."""
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+    return out
+
+
+@numba.njit(cache=True)
 def _cross(a, b) -> np.ndarray:
     return np.array(
         [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
     )
 
 
-def _rotation_vector(R: np.ndarray) -> np.ndarray:
+@numba.njit(cache=True)
+def _rotation_vector(R) -> np.ndarray:
     """Axis times angle (rad) of rotation matrix R; exact below π, well defined near 0."""
     w = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    s = np.linalg.norm(w)
+    s = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
     if s < 1e-9:
         return w
-    return w * (np.arctan2(s, 0.5 * (np.trace(R) - 1.0)) / s)
+    return w * (math.atan2(s, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)) / s)
+
+
+@numba.njit(cache=True)
+def _bunch_kinematics(x, iq, iv, p_PC):
+    """(R_WP, p_WC, ω_WP, v_WC): the bunch's orientation and its centre of mass C's position
+    and velocity, from the plant state x (free body: q = [w x y z, p_W], v = [ω_W, v_W])."""
+    R_WP = _quaternion_matrix(x[iq : iq + 4])
+    w_WP = x[iv : iv + 3]
+    p_PC_W = _mv(R_WP, p_PC)
+    return R_WP, x[iq + 4 : iq + 7] + p_PC_W, w_WP, x[iv + 3 : iv + 6] + _cross(w_WP, p_PC_W)
+
+
+@numba.njit(cache=True)
+def _vine_wrench(x, iq, iv, p_PC, p_WP_anchor, gains):
+    """[τ; f] in W at C of the vine spring–damper holding the bunch upright at its anchor."""
+    kp, kd, kr, cr = gains
+    R_WP, p_WC, w_WP, v_WC = _bunch_kinematics(x, iq, iv, p_PC)
+    F = np.empty(6)
+    F[:3] = -kr * _rotation_vector(R_WP) - cr * w_WP
+    F[3:] = -kp * (p_WC - (p_WP_anchor + p_PC)) - kd * v_WC
+    return F
+
+
+@numba.njit(cache=True)
+def _grasp_wrench(x, iq, iv, p_PC, quat_TP, R_WB, p_WB, w_WB, v_WB, R_BT, p_BT, gains):
+    """[τ; f] in W at C on the bunch of the grasp spring–damper, and C in the tool body B
+    (where the opposite wrench acts on the tool). The desired pose of P puts G on the TCP T
+    with R_TP as at the grasp (``quat_TP``)."""
+    kp, kd, kr, cr = gains
+    R_WP, p_WC, w_WP, v_WC = _bunch_kinematics(x, iq, iv, p_PC)
+    R_WT = _mm(R_WB, R_BT)
+    p_WT = p_WB + _mv(R_WB, p_BT)
+    R_WP_des = _mm(R_WT, _quaternion_matrix(quat_TP))
+    p_WC_des = p_WT + _mv(R_WP_des, p_PC - P_PG)
+    v_W_des = v_WB + _cross(w_WB, p_WC_des - p_WB)
+    F = np.empty(6)
+    F[:3] = -kr * _rotation_vector(_mm(R_WP, R_WP_des.T)) - cr * (w_WP - w_WB)
+    F[3:] = -kp * (p_WC - p_WC_des) - kd * (v_WC - v_W_des)
+    return F, _mv(R_WB.T, p_WC - p_WB)
 
 
 def _matrix(wxyz) -> np.ndarray:
-    q = np.asarray(wxyz, float)
-    return RotationMatrix(Quaternion(q / np.linalg.norm(q))).matrix()
+    return _quaternion_matrix(np.asarray(wxyz, float))
 
 
-def _applied(body_index, p_BoBq_B, torque_W, force_W) -> ExternallyAppliedSpatialForce:
+def _applied(body_index, p_BoBq_B) -> ExternallyAppliedSpatialForce:
+    """A force on ``body_index`` at ``p_BoBq_B`` (in B); its wrench is set before use."""
     applied = ExternallyAppliedSpatialForce()
     applied.body_index = body_index
     applied.p_BoBq_B = np.asarray(p_BoBq_B, float)
-    applied.F_Bq_W = SpatialForce(np.asarray(torque_W, float), np.asarray(force_W, float))
     return applied

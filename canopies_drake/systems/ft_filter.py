@@ -21,12 +21,18 @@ filter through ``payload_mass_added`` = [m, p_T] (kg; m, in the TCP frame T):
 Whenever the payload model changes, the low-pass restarts at the newly compensated reading, so
 the model switch itself does not look like a contact. For ``config.warmup_time`` after
 initialization no contact is reported, while the sensor and the low-pass settle.
+
+A tick runs at the sensor rate, so the wrist pose comes from numba forward kinematics
+(:class:`WristKinematics`) and the arithmetic from one numba kernel over the
+:mod:`canopies_drake.ft_filter` steps.
 """
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
-from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
@@ -40,14 +46,17 @@ from canopies_drake.ft_filter import (
     PayloadEstimate,
     add_point_mass,
     calibrate_contact_thresholds,
-    external_wrench_W,
+    compensate_sample,
+    detector_step,
+    external_wrench_sample,
     fit_point_from_torque,
     identify_payload,
+    lowpass_step,
 )
-from canopies_drake.joint_order import MEASURED_JOINTS, NUM_MEASURED, SIDES, arm_slice
+from canopies_drake.joint_order import NUM_MEASURED, SIDES, arm_slice
 from canopies_drake.scenarios import RobotConfig, Scenario
-from canopies_drake.station.servos import robot_index_map
-from canopies_drake.station.sim_station import make_parser, make_simulated_station
+from canopies_drake.station.sim_station import make_simulated_station
+from canopies_drake.systems.end_effectors import FramePoses
 
 __all__ = [
     "DEFAULT_WRIST_POSES",
@@ -57,37 +66,43 @@ __all__ = [
     "identify_payload_in_simulation",
 ]
 
+# The filter's state vector, by offset: the low-pass [x_prev, y_prev] (12), the detector
+# [in contact, count] (2), the payload state (18), the updates left in the warm-up (1), the
+# filtered compensated wrench (6).
+_LPF0, _DETECTOR0, _PAYLOAD0, _WARMUP, _COMPENSATED0, _STATE_SIZE = 0, 12, 14, 32, 33, 39
+_PAYLOAD = slice(_PAYLOAD0, _WARMUP)
 # Payload state: mode, weighed mass and point (S), samples so far, Σ g_S, Σ τ residual,
 # Σ g·f residual, Σ |g|², then the extra point mass [m, p_S] applied at the last tick.
 _NONE, _WEIGHING, _WEIGHED = 0.0, 1.0, 2.0
-_PAYLOAD_STATE = 18
+_APPLIED0 = _PAYLOAD0 + 14
+_ZERO3, _NO_EXTRA = np.zeros(3), np.zeros(4)
+_ZERO3.setflags(write=False)
+_NO_EXTRA.setflags(write=False)
 
 
 class WristKinematics:
     """R_WS, p_WS and p_WT of one wrist (S = ``{side}_tool_link``, T = ``{side}_tcp``) from the
-    19 measured joint positions, on a MultibodyPlant of the robot alone."""
+    19 measured joint positions (:class:`canopies_drake.systems.end_effectors.FramePoses`)."""
 
     def __init__(self, robot: RobotConfig, side: str):
         if side not in SIDES:
             raise ValueError(f"side must be one of {SIDES}, got {side!r}")
-        plant = MultibodyPlant(0.0)
-        (instance,) = make_parser(plant).AddModels(url=robot.model_url)
-        plant.Finalize()
-        self._plant, self._instance = plant, instance
-        self._context = plant.CreateDefaultContext()
-        self._iq, _ = robot_index_map(plant, instance, MEASURED_JOINTS)
-        self._S = plant.GetFrameByName(f"{side}_tool_link", instance)
-        X_ST = plant.GetFrameByName(f"{side}_tcp", instance).CalcPose(self._context, self._S)
+        self._poses = FramePoses(robot, (f"{side}_tool_link",))
+        plant = self._poses.plant
+        context = plant.CreateDefaultContext()
+        X_ST = plant.GetFrameByName(f"{side}_tcp").CalcPose(
+            context, plant.GetFrameByName(f"{side}_tool_link")
+        )
         self.R_ST, self.p_ST = X_ST.rotation().matrix(), X_ST.translation()
+
+    def X_WS(self, q: np.ndarray) -> np.ndarray:
+        """The 4 x 4 pose of S in W at measured joint positions ``q`` (19)."""
+        return self._poses.poses(q)[0]
 
     def poses(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(R_WS, p_WS, p_WT) at measured joint positions ``q`` (19)."""
-        plant, context = self._plant, self._context
-        q_robot = plant.GetPositions(context, self._instance)
-        q_robot[self._iq] = q
-        plant.SetPositions(context, self._instance, q_robot)
-        X_WS = self._S.CalcPoseInWorld(context)
-        R_WS, p_WS = X_WS.rotation().matrix(), X_WS.translation()
+        X_WS = self.X_WS(q)
+        R_WS, p_WS = X_WS[:3, :3], X_WS[:3, 3]
         return R_WS, p_WS, p_WS + R_WS @ self.p_ST
 
 
@@ -136,39 +151,43 @@ class WristFTFilter(LeafSystem):
         self._wrench = self.DeclareVectorInputPort("wrench_S", 6)
         self._q = self.DeclareVectorInputPort("joint_position_measured", NUM_MEASURED)
         self._added = self.DeclareVectorInputPort("payload_mass_added", 4)
-        self._lpf_state = self.DeclareDiscreteState(12)
-        self._detector_state = self.DeclareDiscreteState(2)
-        self._payload_state = self.DeclareDiscreteState(_PAYLOAD_STATE)
+        initial = np.zeros(_STATE_SIZE)
         # Updates left before detecting; also the default, for contexts never initialized.
-        self._warmup = self.DeclareDiscreteState(BasicVector([float(self._warmup_samples)]))
-        self._out = self.DeclareDiscreteState(13)
+        initial[_WARMUP] = self._warmup_samples
+        self._state = self.DeclareDiscreteState(BasicVector(initial))
+        # h_ext and the contact flag, each its own group so that its port reads the state.
+        self._h = self.DeclareDiscreteState(6)
+        self._contact = self.DeclareDiscreteState(1)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        ticket = {self.discrete_state_ticket(self._out)}
-        for name, rows in (
-            ("wrench_W_external", slice(0, 6)),
-            ("contact", slice(6, 7)),
-            ("wrench_S_compensated", slice(7, 13)),
-        ):
-            self.DeclareVectorOutputPort(
-                name,
-                rows.stop - rows.start,
-                lambda context, out, rows=rows: out.SetFromVector(
-                    context.get_discrete_state(self._out).value()[rows]
-                ),
-                ticket,
-            )
+        self.DeclareStateOutputPort("wrench_W_external", self._h)
+        self.DeclareStateOutputPort("contact", self._contact)
+        self.DeclareVectorOutputPort(
+            "wrench_S_compensated",
+            6,
+            lambda context, out: out.SetFromVector(
+                context.get_discrete_state(self._state).value()[_COMPENSATED0:_STATE_SIZE]
+            ),
+            {self.discrete_state_ticket(self._state)},
+        )
+        self._payload_fields = _fields(payload)
+        d = self._detector
+        self._detector_fields = np.array([d.thresholds.mean, d.thresholds.threshold, d.release])
+        lpf, k = self._lowpass, self._kinematics
+        self._constants = np.array([lpf.a, lpf.b, d.enter_samples, d.leave_samples, *k.p_ST])
 
     def added_payload(self, context) -> tuple[float, np.ndarray]:
         """The extra point mass (kg) and its position in S (m) applied at the last update: from
         ``payload_mass_added`` or, after weighing, the weighed one (0 and zeros if none)."""
-        state = context.get_discrete_state(self._payload_state).value()
+        state = context.get_discrete_state(self._state).value()[_PAYLOAD]
         return float(state[14]), state[15:18].copy()
 
     def _port_payload(self, context) -> tuple[float, np.ndarray]:
         if not self._added.HasValue(context):
-            return 0.0, np.zeros(3)
+            return 0.0, _ZERO3
         value = self._added.Eval(context)
+        if value[0] == 0:
+            return 0.0, _ZERO3
         k = self._kinematics
         return float(value[0]), k.p_ST + k.R_ST @ value[1:]
 
@@ -176,32 +195,31 @@ class WristFTFilter(LeafSystem):
         R_WS, _, _ = self._kinematics.poses(self._q.Eval(context))
         mass, p_S = self._port_payload(context)
         payload = self._payload
+        state = discrete_state.get_mutable_value(self._state)
         if not np.isnan(mass) and mass != 0:  # NaN: weighed later, from the identified payload
             payload = add_point_mass(payload, mass, p_S)
-            state = discrete_state.get_mutable_vector(self._payload_state).get_mutable_value()
-            state[14], state[15:18] = mass, p_S
+            state[_PAYLOAD][14], state[_PAYLOAD][15:18] = mass, p_S
         compensated = payload.compensate(R_WS, self._wrench.Eval(context))
-        discrete_state.get_mutable_vector(self._lpf_state).SetFromVector(
-            np.concatenate((compensated, compensated))
-        )
-        discrete_state.get_mutable_vector(self._warmup).SetAtIndex(0, self._warmup_samples)
-        out = np.zeros(13)
-        out[7:] = compensated
-        discrete_state.get_mutable_vector(self._out).SetFromVector(out)
+        state[_LPF0:_DETECTOR0] = np.concatenate((compensated, compensated))
+        state[_WARMUP] = self._warmup_samples
+        state[_COMPENSATED0:_STATE_SIZE] = compensated
+        discrete_state.get_mutable_value(self._h)[:] = 0.0
+        discrete_state.get_mutable_value(self._contact)[:] = 0.0
 
     def _update(self, context, discrete_state):
         wrench = self._wrench.Eval(context)
-        R_WS, p_WS, p_WT = self._kinematics.poses(self._q.Eval(context))
-        state = discrete_state.get_mutable_vector(self._payload_state).get_mutable_value()
+        X_WS = self._kinematics.X_WS(self._q.Eval(context))
+        all_state = discrete_state.get_mutable_value(self._state)
+        state = all_state[_PAYLOAD]
         mass, p_S = self._port_payload(context)
         weighing = False
-        if np.isnan(mass):
+        if math.isnan(mass):
             if state[0] == _NONE:
                 state[:14] = 0.0
                 state[0] = _WEIGHING
             if state[0] == _WEIGHING:
                 weighing = True
-                self._accumulate(state, R_WS, wrench)
+                self._accumulate(state, X_WS[:3, :3], wrench)
                 if state[5] >= self._weigh_samples:
                     n = state[5]
                     weighed = state[12] / state[13]
@@ -210,36 +228,29 @@ class WristFTFilter(LeafSystem):
                         weighed * state[6:9] / n, state[9:12] / n, p_S
                     )
                     state[0] = _WEIGHED
-            extra = (state[1], state[2:5].copy()) if state[0] == _WEIGHED else (0.0, np.zeros(3))
+            extra = (state[1], state[2:5].copy()) if state[0] == _WEIGHED else (0.0, _ZERO3)
         else:
             state[0] = _NONE
-            extra = (mass, p_S) if mass != 0 else (0.0, np.zeros(3))
-        payload = add_point_mass(self._payload, *extra) if extra[0] != 0 else self._payload
-        compensated = payload.compensate(R_WS, wrench)
+            extra = (mass, p_S) if mass != 0 else (0.0, _ZERO3)
+        fields, extra_vector = self._payload_fields, _NO_EXTRA
+        if extra[0] != 0:
+            fields = _fields(add_point_mass(self._payload, *extra))
+            extra_vector = np.array([extra[0], *extra[1]])
 
-        lpf = context.get_discrete_state(self._lpf_state).value()
-        applied = np.concatenate(([extra[0]], extra[1]))
-        if not np.array_equal(applied, state[14:18]):
-            lpf = np.concatenate((compensated, compensated))
-        state[14:18] = applied
-        lpf, filtered = self._lowpass.step_state(lpf, compensated)
-        discrete_state.get_mutable_vector(self._lpf_state).SetFromVector(lpf)
-
-        warmup = discrete_state.get_mutable_vector(self._warmup)
-        if warmup.GetAtIndex(0) > 0:
-            warmup.SetAtIndex(0, warmup.GetAtIndex(0) - 1)
-        if weighing or warmup.GetAtIndex(0) > 0:
-            detector, contact = np.zeros(2), False
-        else:
-            detector, contact = self._detector.step_state(
-                context.get_discrete_state(self._detector_state).value(), filtered
-            )
-        discrete_state.get_mutable_vector(self._detector_state).SetFromVector(detector)
-        h = np.zeros(6)
-        if contact:
-            h = external_wrench_W(R_WS, p_WS, p_WT, filtered - self._thresholds.mean)
-        out = np.concatenate((h, [float(contact)], filtered))
-        discrete_state.get_mutable_vector(self._out).SetFromVector(out)
+        if all_state[_WARMUP] > 0:
+            all_state[_WARMUP] -= 1
+        _tick(
+            wrench,
+            X_WS,
+            fields,
+            extra_vector,
+            weighing or all_state[_WARMUP] > 0,
+            self._constants,
+            self._detector_fields,
+            all_state,
+            discrete_state.get_mutable_value(self._h),
+            discrete_state.get_mutable_value(self._contact),
+        )
 
     def _accumulate(self, state, R_WS, wrench) -> None:
         g = R_WS.T @ GRAVITY_W
@@ -249,6 +260,53 @@ class WristFTFilter(LeafSystem):
         state[9:12] += residual[3:]
         state[12] += g @ residual[:3]
         state[13] += g @ g
+
+
+def _fields(payload: PayloadEstimate) -> np.ndarray:
+    """[m, c_S, f_bias, τ_bias] (10) of a payload, as :func:`_tick` takes it."""
+    return np.concatenate(([payload.mass], payload.com_S, payload.force_bias, payload.torque_bias))
+
+
+@numba.njit(cache=True)
+def _tick(wrench, X_WS, payload, extra, gated, constants, detector_fields, state, h, contact):
+    """One filter tick, in place on the filter's ``state`` vector and the outputs ``h`` and
+    ``contact``: compensate the reading with ``payload`` (its fields, the ``extra`` point mass
+    [m, p_S] already added), restart the low-pass if the extra mass differs from the last
+    tick's, filter, detect (reset and no contact while ``gated``), and h_ext from the filtered
+    wrench in contact, else 0. ``constants`` = [a, b (low-pass), samples to enter and to leave
+    contact, p_ST]; ``detector_fields`` = [mean, threshold, release] (3 x 6)."""
+    R_WS, p_WS = X_WS[:3, :3], X_WS[:3, 3]
+    x = np.empty(6)
+    compensate_sample(R_WS, wrench, payload[0], payload[1:4], payload[4:7], payload[7:10], x)
+    lpf = state[_LPF0:_DETECTOR0]
+    changed = False
+    for i in range(4):
+        changed = changed or state[_APPLIED0 + i] != extra[i]
+        state[_APPLIED0 + i] = extra[i]
+    if changed:
+        lpf[:6] = x
+        lpf[6:] = x
+    lowpass_step(constants[0], constants[1], lpf, x, lpf)
+    filtered = lpf[6:]
+    state[_COMPENSATED0:_STATE_SIZE] = filtered
+    detector = state[_DETECTOR0:_PAYLOAD0]
+    in_contact = False
+    if gated:
+        detector[:] = 0.0
+    else:
+        mean, threshold, release = detector_fields[0], detector_fields[1], detector_fields[2]
+        in_contact = detector_step(
+            detector, filtered, mean, threshold, release, constants[2], constants[3], detector
+        )
+    contact[0] = 1.0 if in_contact else 0.0
+    if in_contact:
+        p_ST = constants[4:7]
+        p_WT = np.empty(3)
+        for i in range(3):
+            p_WT[i] = p_WS[i] + R_WS[i, 0] * p_ST[0] + R_WS[i, 1] * p_ST[1] + R_WS[i, 2] * p_ST[2]
+        external_wrench_sample(R_WS, p_WS, p_WT, filtered - detector_fields[0], h)
+    else:
+        h[:] = 0.0
 
 
 # --- routines on the simulated station --------------------------------------------------------
