@@ -308,7 +308,13 @@ class HarvestFSM(LeafSystem):
 
     # -- events ---------------------------------------------------------------------------
     def _initialize(self, context, state):
-        s = self._request_perception(_State())
+        # Both arms first hold where they are measured to be once running (on hardware the
+        # first state message arrives after initialization, when the generator's own start
+        # pose was taken).
+        s = _State()
+        for side in SIDES:
+            s = self._move(s, side, [], from_measured=True)
+        s = self._request_perception(dataclasses.replace(s, waiting_id=0))
         s = self._enter(s, context.get_time(), Phase.DETECT_HEAD)
         state.get_mutable_abstract_state(int(self._state)).set_value(s)
 

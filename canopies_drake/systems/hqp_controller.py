@@ -158,6 +158,10 @@ class HQPControllerSystem(LeafSystem):
         return inputs
 
     def _tick(self, context, discrete_state):
+        if context.get_time() < 0.5 * self._config.period:
+            # The tick at t = 0 only primes: its inputs may predate the first measurement (on
+            # hardware, the first state message arrives after initialization). Stay still.
+            return
         if self._admittance is not None:
             mode = self._mode.Eval(context)
             for i, side in enumerate(SIDES):

@@ -50,10 +50,13 @@ def test_the_controller_diagram_over_lcm_matches_the_direct_run():
         t_lcm, p_lcm, rate, _ = run(h, realtime=True)
     moved = np.linalg.norm(p_direct[-1] - p_direct[0])
     assert moved > 0.05  # the tool really travelled toward the bunch
-    # Same run within what one LCM round trip (~2 publish periods + jitter) allows at the
-    # tool's speed (< 0.3 m/s here): 1 cm.
+    # Same run within what the LCM round trip allows: state and command each travel one
+    # publish period (10 ms) plus polling jitter, and the admittance loop closed through that
+    # delay lags the direct run by up to ~0.15 s in the fastest part of the approach (tool at
+    # ~0.3 m/s): 6 cm there, and the two runs end within 3 cm.
     p_lcm_on_direct_times = np.array([np.interp(t_direct, t_lcm, p_lcm[:, i]) for i in range(3)]).T
     error = np.linalg.norm(p_lcm_on_direct_times - p_direct, axis=1)
-    if error.max() >= 0.01:
+    if error.max() >= 0.06 or error[-1] >= 0.03:
         require_real_time(rate)  # a machine too loaded for real time measures nothing
-    assert error.max() < 0.01, f"max tool position difference {error.max():.4f} m"
+    assert error.max() < 0.06, f"max tool position difference {error.max():.4f} m"
+    assert error[-1] < 0.03, f"final tool position difference {error[-1]:.4f} m"

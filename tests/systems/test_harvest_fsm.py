@@ -201,5 +201,5 @@ def test_the_arm_on_the_bunch_side_is_used(y, side):
     g = (G[0], y, G[2])
     rig = Rig({"head": {"bunch_a": (g, 0.97)}})
     assert rig.run(5.0, until=Phase.PRE_GRASP)
-    assert rig.out("goal_" + side).request_id == 1
+    assert rig.out("goal_" + side).request_id == 2  # 1 was the start-up hold
     assert BunchConfig  # the scripted table stands in for the vineyard's bunches
