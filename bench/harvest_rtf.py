@@ -1,0 +1,153 @@
+"""Benchmark: real-time factor of the whole semi-autonomous harvest.
+
+Scenario ``home_pose`` with scripted perception and only ``bunch_1`` (occluded): the head and
+wrist cameras miss its peduncle, the FSM asks for help, the simulated operator guides the tool,
+and the robot grasps, cuts, releases the bunch over the box and goes home; the run ends in
+phase DONE after ~33 s of simulated time (capped at ``--cap`` s). The simulator advances in
+0.1 s steps, as the integration test does.
+
+Prints simulated time, wall time, the real-time factor and the run's events (help request,
+guided end, grasp, cut, release, ...), so a change of behaviour shows; then, in a second run
+under cProfile (``--no-profile`` skips it), where the wall time goes, per project module (the
+systems' callbacks) and Drake's C++ (plant step, framework), each Python built-in or library
+call charged to the project module that made it. cProfile slows Python code down, so the
+shares overstate the Python systems somewhat. Last, one JSON line
+``{"sim_s": .., "wall_s": .., "rtf": ..}`` of the plain run.
+
+    .venv/bin/python bench/harvest_rtf.py [--cap 60] [--no-profile] [--top 25]
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import json
+import pstats
+import time
+from collections import defaultdict
+
+from pydrake.systems.analysis import Simulator
+
+from canopies_drake.diagram import build_harvest_diagram
+from canopies_drake.scenarios import load_scenario
+from canopies_drake.systems.harvest_fsm import Phase
+
+#: Event kinds worth a line (transitions are listed by phase only).
+_KEY_EVENTS = ("help_request", "guided_end", "grasp", "cut", "release")
+
+
+def build():
+    scenario = load_scenario("home_pose")
+    scenario.perception = "scripted"
+    scenario.vineyard.bunches = [b for b in scenario.vineyard.bunches if b.name == "bunch_1"]
+    return build_harvest_diagram(scenario)
+
+
+def run(h, cap: float):
+    """Advances to DONE (or ``cap``); returns (sim s, wall s, final phase, events)."""
+    simulator = Simulator(h.diagram)
+    context = simulator.get_mutable_context()
+    fsm = h.systems["harvest_fsm"]
+    fsm_context = fsm.GetMyContextFromRoot(context)
+    phase_port = fsm.GetOutputPort("fsm_phase")
+    t0 = time.perf_counter()
+    simulator.Initialize()
+    phase = Phase(int(phase_port.Eval(fsm_context)[0]))
+    while phase != Phase.DONE and context.get_time() < cap - 1e-9:
+        simulator.AdvanceTo(min(cap, context.get_time() + 0.1))
+        phase = Phase(int(phase_port.Eval(fsm_context)[0]))
+    wall = time.perf_counter() - t0
+    events = fsm.GetOutputPort("events").Eval(fsm_context)
+    return context.get_time(), wall, phase, events
+
+
+def _module(func) -> str | None:
+    """The project module (dotted, without the package) of a profiled function, else None."""
+    filename = func[0].replace("\\", "/")
+    if "/canopies_drake/" not in filename:
+        return None
+    rel = filename.rsplit("/canopies_drake/", 1)[1]
+    return rel.removesuffix(".py").replace("/", ".")
+
+
+def breakdown(stats: pstats.Stats) -> dict[str, float]:
+    """Seconds of self time per owner: a project module, or ``drake C++`` for the time the
+    simulator spends outside Python. Time in library and built-in functions goes to the
+    project modules that called them, in proportion to the time each caller spent in them."""
+    raw = stats.stats  # func -> (cc, nc, tt, ct, callers {caller: (cc, nc, tt, ct)})
+    memo: dict = {}
+
+    def owners(func, seen=frozenset()) -> dict[str, float]:
+        """Fractions of ``func``'s self time by owner."""
+        if func in memo:
+            return memo[func]
+        module = _module(func)
+        if module is not None:
+            return {module: 1.0}
+        if "AdvanceTo" in func[2] or "Initialize" in func[2]:
+            return {"drake C++ (plant step, framework)": 1.0}
+        callers = raw[func][4]
+        total = sum(v[2] for v in callers.values()) or sum(v[3] for v in callers.values())
+        if not callers or total <= 0 or func in seen:
+            return {"other": 1.0}
+        share: dict[str, float] = defaultdict(float)
+        for caller, v in callers.items():
+            weight = (v[2] if sum(c[2] for c in callers.values()) > 0 else v[3]) / total
+            if caller not in raw:
+                share["other"] += weight
+                continue
+            for owner, fraction in owners(caller, seen | {func}).items():
+                share[owner] += weight * fraction
+        memo[func] = dict(share)
+        return memo[func]
+
+    seconds: dict[str, float] = defaultdict(float)
+    for func, (_, _, tt, _, _) in raw.items():
+        for owner, fraction in owners(func).items():
+            seconds[owner] += tt * fraction
+    return dict(seconds)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--cap", type=float, default=60.0, help="simulated seconds at most")
+    parser.add_argument("--no-profile", action="store_true", help="skip the cProfile run")
+    parser.add_argument("--top", type=int, default=25, help="functions listed by self time")
+    args = parser.parse_args()
+
+    t0 = time.perf_counter()
+    h = build()
+    print(f"build: {time.perf_counter() - t0:.2f} s (not counted)")
+    sim_s, wall_s, phase, events = run(h, args.cap)
+    rtf = sim_s / wall_s
+    print(f"simulated {sim_s:.2f} s in {wall_s:.2f} s wall: real-time factor {rtf:.2f}")
+    print(f"final phase: {phase.name}")
+    print("events:")
+    for e in events:
+        if e.kind in _KEY_EVENTS or e.kind.endswith("_timeout") or e.kind == "no_bunch_left":
+            print(f"  {e.time:7.2f} s  {e.kind:<16} -> {e.phase:<14} {e.side} {e.bunch}")
+    print("phases: " + " > ".join(f"{e.phase}@{e.time:.2f}" for e in events))
+
+    if not args.no_profile:
+        h = build()
+        profiler = cProfile.Profile()
+        profiler.enable()
+        p_sim, p_wall, _, _ = run(h, args.cap)
+        profiler.disable()
+        stats = pstats.Stats(profiler)
+        seconds = breakdown(stats)
+        total = sum(seconds.values())
+        print(
+            f"\nwhere the wall time goes (cProfile run: {p_sim:.2f} s simulated in {p_wall:.2f} s)"
+        )
+        for owner, s in sorted(seconds.items(), key=lambda kv: -kv[1]):
+            if s / total >= 0.002:
+                print(f"  {owner:<40} {s:7.2f} s  {100 * s / total:5.1f} %")
+        print(f"\ntop {args.top} functions by self time:")
+        stats.sort_stats("tottime").print_stats(args.top)
+
+    print(json.dumps({"sim_s": round(sim_s, 3), "wall_s": round(wall_s, 3), "rtf": round(rtf, 3)}))
+
+
+if __name__ == "__main__":
+    main()
