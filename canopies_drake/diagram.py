@@ -105,6 +105,41 @@ def home_tcp_in_base(robot: RobotConfig) -> dict:
     }
 
 
+def _add_logging(builder, scenario, S, ctrl, ee, trajectory, filters, operator, extra, meshcat):
+    """Loggers (every ``LOG_PERIOD``) of the signals a run folder keeps, plus ``extra``, and a
+    Meshcat visualizer of the station's scene when ``meshcat`` is given."""
+    logs = {
+        "joint_position_measured": S.GetOutputPort("joint_position_measured"),
+        "joint_velocity_measured": S.GetOutputPort("joint_velocity_measured"),
+        "joint_velocity_command": ctrl.GetOutputPort("joint_velocity_command"),
+        "cbf_values": ctrl.GetOutputPort("cbf_values"),
+        "level_violations": ctrl.GetOutputPort("level_violations"),
+        "solver_status": ctrl.GetOutputPort("solver_status"),
+        **extra,
+    }
+    for s in SIDES:
+        logs[f"wrench_S_{s}"] = S.GetOutputPort(f"wrench_S_{s}")
+        logs[f"wrench_W_external_{s}"] = filters[s].GetOutputPort("wrench_W_external")
+        logs[f"contact_{s}"] = filters[s].GetOutputPort("contact")
+        logs[f"pose_measured_{s}"] = ee.GetOutputPort(f"pose_measured_{s}")
+        logs[f"pose_desired_{s}"] = trajectory.GetOutputPort(f"pose_desired_{s}")
+        logs[f"operator_wrench_{s}"] = operator.GetOutputPort(f"wrench_external_W_{s}")
+    loggers = {name: LogVectorOutput(port, builder, LOG_PERIOD) for name, port in logs.items()}
+    for name, logger in loggers.items():
+        logger.set_name(f"log_{name}")
+    visualizer = None
+    if meshcat is not None:
+        visualizer = MeshcatVisualizer.AddToBuilder(
+            builder,
+            S.GetOutputPort("query_object"),
+            meshcat,
+            MeshcatVisualizerParams(
+                role=Role.kIllustration, publish_period=1 / scenario.recording_fps
+            ),
+        )
+    return loggers, visualizer
+
+
 def build_harvest_diagram(
     scenario: Scenario,
     meshcat: Meshcat | None = None,
@@ -252,38 +287,23 @@ def build_harvest_diagram(
         "human_operator": operator,
         **{f"ft_filter_{s}": filters[s] for s in SIDES},
     }
-    logs = {
-        "joint_position_measured": q,
-        "joint_velocity_measured": S.GetOutputPort("joint_velocity_measured"),
-        "joint_velocity_command": ctrl.GetOutputPort("joint_velocity_command"),
-        "cbf_values": ctrl.GetOutputPort("cbf_values"),
-        "level_violations": ctrl.GetOutputPort("level_violations"),
-        "solver_status": ctrl.GetOutputPort("solver_status"),
+    extra = {
         "fsm_phase": fsm.GetOutputPort("fsm_phase"),
         "mode": fsm.GetOutputPort("mode"),
         "bunch_status": S.GetOutputPort("bunch_status"),
     }
-    for s in SIDES:
-        logs[f"wrench_S_{s}"] = S.GetOutputPort(f"wrench_S_{s}")
-        logs[f"wrench_W_external_{s}"] = filters[s].GetOutputPort("wrench_W_external")
-        logs[f"contact_{s}"] = filters[s].GetOutputPort("contact")
-        logs[f"pose_measured_{s}"] = ee.GetOutputPort(f"pose_measured_{s}")
-        logs[f"pose_desired_{s}"] = trajectory.GetOutputPort(f"pose_desired_{s}")
-        logs[f"operator_wrench_{s}"] = operator.GetOutputPort(f"wrench_external_W_{s}")
-    loggers = {name: LogVectorOutput(port, builder, LOG_PERIOD) for name, port in logs.items()}
-    for name, logger in loggers.items():
-        logger.set_name(f"log_{name}")
-
-    visualizer = None
-    if meshcat is not None and station is not None:
-        visualizer = MeshcatVisualizer.AddToBuilder(
-            builder,
-            S.GetOutputPort("query_object"),
-            meshcat,
-            MeshcatVisualizerParams(
-                role=Role.kIllustration, publish_period=1 / scenario.recording_fps
-            ),
-        )
+    loggers, visualizer = _add_logging(
+        builder,
+        scenario,
+        S,
+        ctrl,
+        ee,
+        trajectory,
+        filters,
+        operator,
+        extra,
+        meshcat if station is not None else None,
+    )
     diagram = builder.Build()
     diagram.set_name("canopies_harvest")
     return HarvestDiagram(diagram, station, systems, loggers, visualizer)
@@ -380,35 +400,18 @@ def build_lab_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Har
         builder.Connect(tools.get_output_port(), S.GetInputPort(f"tool_command_{s}"))
         target = builder.AddNamedSystem(f"no_target_{s}", ConstantVectorSource(np.zeros(3)))
         builder.Connect(target.get_output_port(), operator.GetInputPort(f"target_W_{s}"))
-    logs = {
-        "joint_position_measured": q,
-        "joint_velocity_measured": S.GetOutputPort("joint_velocity_measured"),
-        "joint_velocity_command": ctrl.GetOutputPort("joint_velocity_command"),
-        "cbf_values": ctrl.GetOutputPort("cbf_values"),
-        "level_violations": ctrl.GetOutputPort("level_violations"),
-        "solver_status": ctrl.GetOutputPort("solver_status"),
-        "mode": mode.get_output_port(),
-    }
-    for s in SIDES:
-        logs[f"wrench_S_{s}"] = S.GetOutputPort(f"wrench_S_{s}")
-        logs[f"wrench_W_external_{s}"] = filters[s].GetOutputPort("wrench_W_external")
-        logs[f"contact_{s}"] = filters[s].GetOutputPort("contact")
-        logs[f"pose_measured_{s}"] = ee.GetOutputPort(f"pose_measured_{s}")
-        logs[f"pose_desired_{s}"] = trajectory.GetOutputPort(f"pose_desired_{s}")
-        logs[f"operator_wrench_{s}"] = operator.GetOutputPort(f"wrench_external_W_{s}")
-    loggers = {name: LogVectorOutput(port, builder, LOG_PERIOD) for name, port in logs.items()}
-    for name, logger in loggers.items():
-        logger.set_name(f"log_{name}")
-    visualizer = None
-    if meshcat is not None:
-        visualizer = MeshcatVisualizer.AddToBuilder(
-            builder,
-            S.GetOutputPort("query_object"),
-            meshcat,
-            MeshcatVisualizerParams(
-                role=Role.kIllustration, publish_period=1 / scenario.recording_fps
-            ),
-        )
+    loggers, visualizer = _add_logging(
+        builder,
+        scenario,
+        S,
+        ctrl,
+        ee,
+        trajectory,
+        filters,
+        operator,
+        {"mode": mode.get_output_port()},
+        meshcat,
+    )
     diagram = builder.Build()
     diagram.set_name(f"canopies_lab_{scenario.lab.kind}")
     systems = {
