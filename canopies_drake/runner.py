@@ -243,7 +243,8 @@ def _harvest_summary(scenario, robot, station, context, arrays, events, h) -> di
 
 
 def _at(arrays, t: float) -> int:
-    return int(np.searchsorted(arrays["t"], t))
+    """Index of the first sample at or after ``t`` (the last one past the end)."""
+    return min(int(np.searchsorted(arrays["t"], t)), len(arrays["t"]) - 1)
 
 
 def _lab_summary(scenario, robot, context, arrays, h) -> dict:
@@ -252,7 +253,8 @@ def _lab_summary(scenario, robot, context, arrays, h) -> dict:
     figures = _safety_figures(robot, context, arrays, h)
     verdict = {"safety_respected": figures.pop("safety_respected")}
     kind = scenario.lab.kind
-    pushes = scenario.lab.pushes
+    # Pushes the run did not reach (a shortened duration) say nothing.
+    pushes = [p for p in scenario.lab.pushes if p.t_end <= scenario.duration]
     if kind == "hand_guiding":
         windows = []
         for k, push in enumerate(pushes):
