@@ -9,7 +9,7 @@ import numpy as np
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+from pydrake.systems.framework import BasicVector, LeafSystem
 
 from canopies_drake.joint_order import SIDES
 from canopies_drake.trajectory import MotionLimits, PoseTrajectory, TrajectoryRequest
@@ -19,29 +19,16 @@ __all__ = ["TrajectoryGenerator", "TrajectoryRequest", "MotionLimits"]
 
 @dataclass(frozen=True)
 class _ArmState:
-    """One arm's abstract state; replaced, never mutated (nor is its trajectory), so contexts
-    stay independent while sharing it: a copy of the state is the state itself, which spares
-    Drake a deep copy of the trajectory at every update."""
+    """One arm's abstract state; replaced, never mutated, so contexts stay independent."""
 
     initialized: bool
     request_id: int  # the request being executed (0: none yet)
     finished_id: int  # the last request whose trajectory was completed before this one
     trajectory: PoseTrajectory
 
-    def __copy__(self):
-        return self
-
-    def __deepcopy__(self, memo):
-        return self
-
 
 def _hold(p, quat, t) -> PoseTrajectory:
     return PoseTrajectory(p, quat, [], t0=t)
-
-
-def _hold_values():
-    """(p, quat, V, A) of the identity pose at rest."""
-    return np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(6), np.zeros(6)
 
 
 class TrajectoryGenerator(LeafSystem):
@@ -83,8 +70,7 @@ class TrajectoryGenerator(LeafSystem):
     * ``X_WE_desired_{side}`` (abstract RigidTransform), ``pose_desired_{side}`` (7: p [m],
       quaternion [w, x, y, z]), ``V_WE_desired_{side}`` (6: [v; ω], m/s, rad/s) and
       ``A_WE_desired_{side}`` (6: [a; α], m/s², rad/s²) evaluate the trajectory at the
-      context's time (not sample-held), once per time and state for all four (a cache entry),
-      and depend on no input (no algebraic loops).
+      context's time (not sample-held), and depend on no input (no algebraic loops).
     * ``segment_done_{side}`` (2): [1 if no motion is under way else 0, id of the last request
       whose trajectory was completed (0 if none)]; while request n moves it reads [0, previous
       completed id], from its end on [1, n].
@@ -118,35 +104,25 @@ class TrajectoryGenerator(LeafSystem):
             self._goal[side] = self.DeclareAbstractInputPort(
                 f"goal_{side}", AbstractValue.Make(TrajectoryRequest())
             )
-        self._evaluation, self._last = {}, {}
         for side in sides:
             deps = {self.time_ticket(), self.abstract_state_ticket(self._state[side])}
-            self._evaluation[side] = self.DeclareCacheEntry(
-                f"evaluation_{side}",
-                ValueProducer(
-                    allocate=lambda: AbstractValue.Make(_hold_values()),
-                    calc=lambda c, value, s=side: value.set_value(self._evaluate(c, s)),
-                ),
-                deps,
-            )
-            evaluated = {self.cache_entry_ticket(self._evaluation[side].cache_index())}
             self.DeclareAbstractOutputPort(
                 f"X_WE_desired_{side}",
                 lambda: AbstractValue.Make(RigidTransform()),
                 lambda c, out, s=side: out.set_value(self._calc_transform(c, s)),
-                evaluated,
+                deps,
             )
-            for name, size, calc, calc_deps in (
-                ("pose_desired", 7, self._calc_pose, evaluated),
-                ("V_WE_desired", 6, self._calc_velocity, evaluated),
-                ("A_WE_desired", 6, self._calc_acceleration, evaluated),
-                ("segment_done", 2, self._calc_done, deps),
+            for name, size, calc in (
+                ("pose_desired", 7, self._calc_pose),
+                ("V_WE_desired", 6, self._calc_velocity),
+                ("A_WE_desired", 6, self._calc_acceleration),
+                ("segment_done", 2, self._calc_done),
             ):
                 self.DeclareVectorOutputPort(
                     f"{name}_{side}",
                     BasicVector(size),
                     lambda c, out, s=side, f=calc: out.SetFromVector(f(c, s)),
-                    calc_deps,
+                    deps,
                 )
         self.DeclareInitializationUnrestrictedUpdateEvent(self._update)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
@@ -189,32 +165,21 @@ class TrajectoryGenerator(LeafSystem):
             state.get_mutable_abstract_state(int(self._state[side])).set_value(arm)
 
     def _evaluate(self, context, side):
-        # The periodic update writes the state back even when no request came, which makes the
-        # cache entry recompute at the same time; the result depends on the arm state (never
-        # mutated) and the time only, so the last one is kept per side.
-        arm, t = self._arm(context, side), context.get_time()
-        last = self._last.get(side)
-        if last is None or last[0] is not arm or last[1] != t:
-            last = self._last[side] = (arm, t, arm.trajectory.evaluate(t))
-        return last[2]
-
-    def _evaluated(self, context, side):
-        """(p, quat, V, A) at the context's time, from the side's cache entry."""
-        return self._evaluation[side].Eval(context)
+        return self._arm(context, side).trajectory.evaluate(context.get_time())
 
     def _calc_transform(self, context, side) -> RigidTransform:
-        p, quat, _, _ = self._evaluated(context, side)
+        p, quat, _, _ = self._evaluate(context, side)
         return RigidTransform(RotationMatrix(Quaternion(quat)), p)
 
     def _calc_pose(self, context, side) -> np.ndarray:
-        p, quat, _, _ = self._evaluated(context, side)
+        p, quat, _, _ = self._evaluate(context, side)
         return np.concatenate((p, quat))
 
     def _calc_velocity(self, context, side) -> np.ndarray:
-        return self._evaluated(context, side)[2]
+        return self._evaluate(context, side)[2]
 
     def _calc_acceleration(self, context, side) -> np.ndarray:
-        return self._evaluated(context, side)[3]
+        return self._evaluate(context, side)[3]
 
     def _calc_done(self, context, side) -> np.ndarray:
         arm = self._arm(context, side)
