@@ -33,6 +33,7 @@ from canopies_drake.systems.ft_filter import WristFTFilter
 from canopies_drake.systems.harvest_fsm import HarvestFSM, Speaker
 from canopies_drake.systems.hqp_controller import HQPControllerSystem
 from canopies_drake.systems.human_operator import HumanOperator, OperatorConfig
+from canopies_drake.systems.markers import RecordingMarkers
 from canopies_drake.systems.perception import (
     PerceptionConfig,
     ScriptedPerception,
@@ -106,8 +107,10 @@ def home_tcp_in_base(robot: RobotConfig) -> dict:
 
 
 def _add_logging(builder, scenario, S, ctrl, ee, trajectory, filters, operator, extra, meshcat):
-    """Loggers (every ``LOG_PERIOD``) of the signals a run folder keeps, plus ``extra``, and a
-    Meshcat visualizer of the station's scene when ``meshcat`` is given."""
+    """Loggers (every ``LOG_PERIOD``) of the signals a run folder keeps, plus ``extra``, and,
+    when ``meshcat`` is given, a Meshcat visualizer of the station's scene and the
+    :class:`~canopies_drake.systems.markers.RecordingMarkers` (targets, detections, forces) at
+    the same rate."""
     logs = {
         "joint_position_measured": S.GetOutputPort("joint_position_measured"),
         "joint_velocity_measured": S.GetOutputPort("joint_velocity_measured"),
@@ -137,6 +140,36 @@ def _add_logging(builder, scenario, S, ctrl, ee, trajectory, filters, operator, 
                 role=Role.kIllustration, publish_period=1 / scenario.recording_fps
             ),
         )
+        markers = builder.AddNamedSystem(
+            "recording_markers",
+            RecordingMarkers(
+                meshcat,
+                1 / scenario.recording_fps,
+                detection_slots=len(scenario.vineyard.bunches),
+            ),
+        )
+        for s in SIDES:
+            builder.Connect(
+                trajectory.GetOutputPort(f"X_WE_desired_{s}"),
+                markers.GetInputPort(f"X_WE_desired_{s}"),
+            )
+            builder.Connect(
+                ee.GetOutputPort(f"X_WE_measured_{s}"), markers.GetInputPort(f"X_WE_measured_{s}")
+            )
+            builder.Connect(
+                operator.GetOutputPort(f"wrench_external_W_{s}"),
+                markers.GetInputPort(f"wrench_W_applied_{s}"),
+            )
+            builder.Connect(
+                filters[s].GetOutputPort("wrench_W_external"),
+                markers.GetInputPort(f"wrench_W_external_{s}"),
+            )
+        # Only the harvest diagram has perception; the lab's markers show no detections.
+        if builder.HasSubsystemNamed("perception"):
+            builder.Connect(
+                builder.GetSubsystemByName("perception").GetOutputPort("detections"),
+                markers.GetInputPort("detections"),
+            )
     return loggers, visualizer
 
 

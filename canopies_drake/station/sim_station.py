@@ -53,11 +53,12 @@ from canopies_drake.joint_order import (
     SIDES,
     TORSO_JOINTS,
 )
-from canopies_drake.scenarios import RobotConfig, Scenario
+from canopies_drake.scenarios import RobotConfig, Scenario, resolve
 from canopies_drake.station.attachments import BunchAttachments
 from canopies_drake.station.servos import VelocityServo, robot_index_map
 from canopies_drake.station.vineyard import BunchHandle, add_vineyard
 from canopies_drake.station.wrist_ft import WristForceTorqueSensors
+from canopies_drake.systems.markers import register_safety_geometry
 
 MODELS_DIR = REPO_ROOT / "models"
 
@@ -132,6 +133,8 @@ def make_simulated_station(scenario: Scenario, robot: RobotConfig) -> Station:
     home = home_positions(robot, scenario.initial_base_pose)
     for name, value in zip(MEASURED_JOINTS, home, strict=True):
         plant.GetJointByName(name, robot_instance).set_default_positions([value])
+    # Illustration only: Meshcat and its recordings show the safety tasks' walls and spheres.
+    register_safety_geometry(plant, robot_instance, robot, resolve(scenario)[1])
     plant.Finalize()
 
     n_state = plant.num_multibody_states(robot_instance)
