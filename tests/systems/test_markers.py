@@ -218,16 +218,18 @@ def test_markers_write_an_animation_frame_per_publish():
 
 
 def test_a_lab_run_recording_shows_the_push_and_the_safety_geometry(tmp_path):
-    # The hand-guiding validation's first push starts at t = 1 s.
-    scenario = load_scenario("hand_guiding_validation", ["duration=1.5"])
+    push = load_scenario("hand_guiding_validation").lab.pushes[0]
+    duration = push.t_start + 0.5
+    scenario = load_scenario("hand_guiding_validation", [f"duration={duration}"])
     folder = run(scenario, tmp_path, name="push")
     html = (folder / "recording.html").read_text()
     objects = {c["path"] for c in html_commands(html) if c["type"] == "set_object"}
-    assert any(p.endswith("/collision_sphere_right_tool") for p in objects)
+    assert any(p.endswith(f"/collision_sphere_{push.side}_tool") for p in objects)
     assert any(p.endswith("/virtual_wall_base_top") for p in objects)
     tracks = animation_tracks(html)
-    assert len(tracks[f"{MARKERS_PATH}/X_WE_desired_right"]["position"]) >= 1.5 * 16
-    shown = [t for t, v in tracks[f"{MARKERS_PATH}/force_applied_right"]["visible"] if v]
-    assert shown and min(shown) == pytest.approx(1.0, abs=0.1)
+    frames = tracks[f"{MARKERS_PATH}/X_WE_desired_{push.side}"]["position"]
+    assert len(frames) >= duration * scenario.recording_fps
+    shown = [t for t, v in tracks[f"{MARKERS_PATH}/force_applied_{push.side}"]["visible"] if v]
+    assert shown and min(shown) == pytest.approx(push.t_start, abs=2 / scenario.recording_fps)
     robot_paths = [p for p in tracks if p.startswith("/drake/visualizer/canopies_robot/")]
     assert robot_paths  # the robot is animated alongside the markers
