@@ -14,8 +14,8 @@ Two mechanisms, chosen by what moves:
   visualizer records, writes the animation frame (the visualizer's own recording mechanism).
 
 Colours (RGBA) are chosen apart from the robot's (grey base, orange left arm, blue right arm)
-and the vineyard's (green, purple, brown) so a screenshot can tell them apart:
-:data:`WALL_RGBA` cyan, :data:`SPHERE_RGBA` yellow, :data:`DETECTION_RGBA` green,
+and the vineyard's (green leaves, purple berries, brown posts) so a screenshot can tell them
+apart: :data:`WALL_RGBA` cyan, :data:`SPHERE_RGBA` yellow, :data:`DETECTION_RGBA` white,
 :data:`APPLIED_FORCE_RGBA` red, :data:`ESTIMATED_FORCE_RGBA` magenta, desired-pose triads
 x red, y green, z blue.
 """
@@ -49,7 +49,7 @@ from canopies_drake.systems.perception import Detection
 
 WALL_RGBA = Rgba(0.0, 0.8, 0.8, 0.35)
 SPHERE_RGBA = Rgba(1.0, 0.85, 0.0, 0.3)
-DETECTION_RGBA = Rgba(0.1, 0.85, 0.2, 1.0)
+DETECTION_RGBA = Rgba(1.0, 1.0, 1.0, 1.0)
 APPLIED_FORCE_RGBA = Rgba(0.9, 0.05, 0.05, 1.0)
 ESTIMATED_FORCE_RGBA = Rgba(0.85, 0.1, 0.85, 1.0)
 AXIS_RGBA = (Rgba(0.9, 0.1, 0.1, 1.0), Rgba(0.1, 0.8, 0.1, 1.0), Rgba(0.1, 0.2, 0.9, 1.0))
@@ -215,7 +215,7 @@ class RecordingMarkers(LeafSystem):
     * ``{MARKERS_PATH}/force_applied_{side}`` (red) and ``force_estimated_{side}`` (magenta):
       an arrow from the measured TCP along the force on the tool, ``force_scale`` m per N
       long, hidden below ``min_force`` (N) (the torque is not drawn);
-    * ``{MARKERS_PATH}/detections/{i}``, i < ``detection_slots``: a green sphere at the i-th
+    * ``{MARKERS_PATH}/detections/{i}``, i < ``detection_slots``: a white sphere at the i-th
       detection's ``p_W_peduncle`` (W, m), hidden when there is none.
 
     Unconnected inputs hide their markers. Nothing is computed for the simulation: no output.
@@ -247,9 +247,9 @@ class RecordingMarkers(LeafSystem):
             self._measured[side] = self.DeclareAbstractInputPort(
                 f"X_WE_measured_{side}", AbstractValue.Make(RigidTransform())
             )
-            for kind, label in (("applied", "applied"), ("external", "estimated")):
+            for kind, marker in (("applied", "applied"), ("external", "estimated")):
                 port = self.DeclareVectorInputPort(f"wrench_W_{kind}_{side}", 6)
-                self._forces.append((port, self._measured[side], f"force_{label}_{side}"))
+                self._forces.append((port, self._measured[side], f"force_{marker}_{side}"))
         self._detections = self.DeclareAbstractInputPort(
             "detections",
             AbstractValue.Make([Detection("", np.zeros(3), None, 0.0, "", 0, 0.0, False)]),
@@ -268,6 +268,7 @@ class RecordingMarkers(LeafSystem):
                 m.SetObject(path, Cylinder(radius, L), rgba)
                 p = np.zeros(3)
                 p[axis] = L / 2
+                # A Cylinder lies along its z: turn z onto the triad's axis.
                 R = (
                     RotationMatrix.MakeYRotation(math.pi / 2),
                     RotationMatrix.MakeXRotation(-math.pi / 2),
@@ -279,7 +280,7 @@ class RecordingMarkers(LeafSystem):
             _set_arrow_objects(m, f"{MARKERS_PATH}/{name}", rgba, 0.008, 0.04)
             m.SetProperty(f"{MARKERS_PATH}/{name}", "visible", False)
         for i in range(self._slots):
-            m.SetObject(f"{MARKERS_PATH}/detections/{i}", Sphere(0.02), DETECTION_RGBA)
+            m.SetObject(f"{MARKERS_PATH}/detections/{i}", Sphere(0.025), DETECTION_RGBA)
             m.SetProperty(f"{MARKERS_PATH}/detections/{i}", "visible", False)
 
     def _publish(self, context):
