@@ -21,7 +21,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Ve
 
 from canopies_drake.ft_filter import ContactThresholds, FTFilterConfig, PayloadEstimate
 from canopies_drake.hqp.tasks import rotation_to_quaternion
-from canopies_drake.joint_order import MEASURED_JOINTS, SIDES
+from canopies_drake.joint_order import COMMANDED_VELOCITIES, MEASURED_JOINTS, SIDES
 from canopies_drake.kinematics import RobotKinematics
 from canopies_drake.scenarios import RobotConfig, Scenario, resolve
 from canopies_drake.station.hardware import make_hardware_interface
@@ -235,6 +235,8 @@ def build_harvest_diagram(
                 nominal_payload(robot_plant, robot_instance, s),
                 noise_thresholds(scenario, ft_config),
                 ft_config,
+                # Once per plant step: the reaction wrench changes no more often.
+                period=scenario.station.time_step,
             ),
         )
         builder.Connect(S.GetOutputPort(f"wrench_S_{s}"), f.GetInputPort("wrench_S"))
@@ -380,9 +382,11 @@ def build_lab_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Har
     trajectory = builder.AddNamedSystem(
         "trajectory_generator", TrajectoryGenerator(period=controller.period)
     )
+    # Held commands get zero velocity limits (per-command scale).
+    scale = np.full(len(COMMANDED_VELOCITIES), scenario.velocity_scale)
+    scale[[COMMANDED_VELOCITIES.index(n) for n in scenario.lab.held]] = 0.0
     ctrl = builder.AddNamedSystem(
-        "hqp_controller",
-        HQPControllerSystem(robot, controller, home, scenario.hierarchy, scenario.velocity_scale),
+        "hqp_controller", HQPControllerSystem(robot, controller, home, scenario.hierarchy, scale)
     )
     builder.Connect(q, ctrl.GetInputPort("joint_position_measured"))
     builder.Connect(
@@ -413,6 +417,8 @@ def build_lab_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Har
                 nominal_payload(station.plant, station.robot, s),
                 noise_thresholds(scenario, ft_config),
                 ft_config,
+                # Once per plant step: the reaction wrench changes no more often.
+                period=scenario.station.time_step,
             ),
         )
         builder.Connect(S.GetOutputPort(f"wrench_S_{s}"), f.GetInputPort("wrench_S"))

@@ -247,6 +247,40 @@ def _at(arrays, t: float) -> int:
     return min(int(np.searchsorted(arrays["t"], t)), len(arrays["t"]) - 1)
 
 
+#: A constraint push "stops" the tool when, over its last :data:`STOP_WINDOW` s, the operator
+#: still pulls with at least STOP_MIN_PULL [N], the tool's mean speed stays below
+#: STOP_MAX_SPEED [m/s] and some CBF row is within STOP_MAX_MARGIN [m] of its threshold.
+STOP_WINDOW, STOP_MIN_PULL, STOP_MAX_SPEED, STOP_MAX_MARGIN = 1.0, 10.0, 0.005, 0.005
+
+
+def _push_window(arrays, push, free_space: bool) -> dict:
+    """Figures of one scripted push: how far the tool moved along the initial push direction
+    [m], and over the push's last :data:`STOP_WINDOW` s its mean speed (path length over time)
+    and mean speed along the operator's pull [m/s], the mean pull [N] and the smallest CBF
+    value above its threshold [m]."""
+    side = push.side
+    p = arrays[f"pose_measured_{side}"][:, :3]
+    i0, i1 = _at(arrays, push.t_start), _at(arrays, push.t_end) - 1
+    direction = (np.asarray(push.toward_W) - p[i0]) if push.toward_W else push.force_W
+    d = np.asarray(direction, float) / np.linalg.norm(direction)
+    tail = slice(_at(arrays, push.t_end - STOP_WINDOW), i1 + 1)
+    steps = np.diff(p[tail], axis=0)
+    span = max(LOG_PERIOD * len(steps), LOG_PERIOD)
+    force = arrays[f"operator_wrench_{side}"][tail, :3]
+    pull = np.linalg.norm(force, axis=1)
+    f_hat = force[1:] / np.maximum(pull[1:, None], 1e-9)
+    cbf = arrays["cbf_values"][tail]
+    finite = np.isfinite(cbf)
+    return {
+        "moved_along_push_m": float((p[i1] - p[i0]) @ d),
+        "final_speed_m_s": float(np.linalg.norm(steps, axis=1).sum() / span),
+        "final_speed_along_pull_m_s": float(np.einsum("ij,ij->i", steps, f_hat).sum() / span),
+        "final_pull_n": float(pull.mean()),
+        "closest_cbf_m": float(cbf[finite].min()) if finite.any() else None,
+        "free_space": free_space,
+    }
+
+
 def _lab_summary(scenario, robot, context, arrays, h) -> dict:
     """Section 6.1's claims as figures and a verdict (see each kind's docstring in
     :class:`canopies_drake.scenarios.LabConfig`)."""
@@ -256,35 +290,18 @@ def _lab_summary(scenario, robot, context, arrays, h) -> dict:
     # Pushes the run did not reach (a shortened duration) say nothing.
     pushes = [p for p in scenario.lab.pushes if p.t_end <= scenario.duration]
     if kind == "hand_guiding":
-        windows = []
-        for k, push in enumerate(pushes):
-            side = push.side
-            p = arrays[f"pose_measured_{side}"][:, :3]
-            i0, i1 = _at(arrays, push.t_start), _at(arrays, push.t_end) - 1
-            direction = (np.asarray(push.toward_W) - p[i0]) if push.toward_W else push.force_W
-            d = np.asarray(direction, float) / np.linalg.norm(direction)
-            moved = float((p[i1] - p[i0]) @ d)
-            tail = slice(_at(arrays, push.t_end - 0.5), i1 + 1)
-            speed = float(np.max(np.linalg.norm(np.diff(p[tail], axis=0), axis=1)) / LOG_PERIOD)
-            cbf = arrays["cbf_values"][tail]
-            active = float(np.min(cbf[np.isfinite(cbf)])) if np.isfinite(cbf).any() else None
-            windows.append(
-                {
-                    "moved_along_push_m": moved,
-                    "final_speed_m_s": speed,
-                    "closest_cbf_m": active,
-                    "free_space": k == 0,
-                }
-            )
+        windows = [_push_window(arrays, push, free_space=k == 0) for k, push in enumerate(pushes)]
         figures["pushes"] = windows
         verdict["moves_with_the_push_in_free_space"] = bool(
             windows and windows[0]["moved_along_push_m"] > 0.1
         )
         verdict["stops_at_each_constraint"] = bool(
-            all(
-                w["final_speed_m_s"] < 0.02
+            len(windows) > 1
+            and all(
+                w["final_pull_n"] >= STOP_MIN_PULL
+                and w["final_speed_m_s"] < STOP_MAX_SPEED
                 and w["closest_cbf_m"] is not None
-                and w["closest_cbf_m"] < 0.02
+                and w["closest_cbf_m"] < STOP_MAX_MARGIN
                 for w in windows[1:]
             )
         )

@@ -14,7 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from canopies_drake.config import CONFIGS_DIR, ConfigError, check_interval, load_typed
-from canopies_drake.joint_order import ARM_JOINTS, MEASURED_JOINTS, TORSO_JOINTS
+from canopies_drake.joint_order import (
+    ARM_JOINTS,
+    COMMANDED_VELOCITIES,
+    MEASURED_JOINTS,
+    TORSO_JOINTS,
+)
 from canopies_drake.systems.human_operator import Push
 
 INF = math.inf
@@ -214,6 +219,8 @@ class ControllerConfig:
 
     Gains φ are in 1/s: a CBF row reads ``dh/dt >= -φ h``. ``posture_gain`` is K_jc for the
     torso and arm joints (16 entries, in command order after the base).
+    ``singularity_damping`` (not in the paper) is λ of the damped least squares of hand-guided
+    tools, in m/s of tool velocity per unit joint rate (:mod:`canopies_drake.hqp.tasks`; 0: exact).
     """
 
     period: float = 0.01
@@ -227,8 +234,14 @@ class ControllerConfig:
     autonomous: AdmittanceGains = field(default_factory=AdmittanceGains)
     guided: AdmittanceGains = field(default_factory=lambda: AdmittanceGains(stiffness=[0.0, 0.0]))
     posture_gain: list[float] = field(default_factory=lambda: [2.0, 0.5] + [10.0] * 14)
+    singularity_damping: float = 0.01
 
     def validate(self) -> None:
+        if not self.singularity_damping >= 0:
+            raise ValueError(
+                "singularity_damping: expected λ >= 0 [m/s per rad/s], "
+                f"got {self.singularity_damping}"
+            )
         if not self.period > 0:
             raise ValueError(f"period: expected a positive time in seconds, got {self.period}")
         for key in ("joint_limit_gain", "virtual_wall_gain", "self_collision_gain"):
@@ -386,11 +399,14 @@ class LabConfig:
     (6.1.1: a sinusoidal joint motion at the lowest level against the safety tasks),
     ``hand_guiding`` (6.1.2: scripted pushes on a hand-guided tool) or ``posture`` (6.1.3:
     pushes and releases under the admittance, with or without the posture level). ``guided``
-    lists the arms in hand-guiding mode; ``pushes`` are the operator's scripted pushes."""
+    lists the arms in hand-guiding mode; ``pushes`` are the operator's scripted pushes;
+    ``held`` names commanded velocities (:data:`canopies_drake.joint_order.COMMANDED_VELOCITIES`)
+    whose limits are zero for the run, as for a robot clamped on the bench."""
 
     kind: str = "safety"
     guided: list[str] = field(default_factory=list)
     pushes: list[Push] = field(default_factory=list)
+    held: list[str] = field(default_factory=list)
 
     def validate(self) -> None:
         if self.kind not in ("safety", "hand_guiding", "posture"):
@@ -398,6 +414,12 @@ class LabConfig:
         for side in self.guided:
             if side not in ("left", "right"):
                 raise ValueError(f"guided: unknown arm {side!r}, expected left or right")
+        for name in self.held:
+            if name not in COMMANDED_VELOCITIES:
+                raise ValueError(
+                    f"held: unknown commanded velocity {name!r}, expected one of "
+                    f"{', '.join(COMMANDED_VELOCITIES)}"
+                )
 
 
 @dataclass

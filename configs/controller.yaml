@@ -16,3 +16,6 @@ guided:
   stiffness: [0.0, 0.0]
 # K_jc: torso yaw, torso lift, then 14 arm joints.
 posture_gain: [2.0, 0.5, 10, 10, 10, 10, 10, 10, 10, 10, 10, 10, 10, 10, 10, 10]
+# Not in the paper: λ of the hand-guided tools' damped least squares near singularities
+# (m/s of tool velocity per rad/s; 0 keeps the rows exact). See canopies_drake/hqp/tasks.py.
+singularity_damping: 0.01

@@ -209,7 +209,14 @@ def build_hierarchy(
                 gains = controller.autonomous if spec.task == "admittance" else controller.guided
                 cls = Admittance if spec.task == "admittance" else HandGuiding
                 diag = admittance_diagonals(gains)
-                tasks.append(cls(spec.sides, {s: diag for s in spec.sides}, controller.period))
+                tasks.append(
+                    cls(
+                        spec.sides,
+                        {s: diag for s in spec.sides},
+                        controller.period,
+                        singularity_damping=controller.singularity_damping,
+                    )
+                )
             else:
                 tasks.append(Posture(spec.gain or controller.posture_gain, home_q16))
         levels.append((level.name, tasks))

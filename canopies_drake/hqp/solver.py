@@ -76,6 +76,8 @@ import numpy as np
 __all__ = ["HQPSolution", "HQPStatus", "HierarchicalQP", "Level", "LevelStatus"]
 
 # daqp's sense flags: 0 a plain inequality, 5 an equality, 8 a soft constraint.
+#: Default ``damping`` of :class:`HierarchicalQP` (Q_i = damping I on every level).
+DEFAULT_DAMPING = 1e-6
 _EQUALITY = 5
 _SOFT = 8
 
@@ -695,7 +697,7 @@ class HierarchicalQP:
     def __init__(
         self,
         n: int,
-        damping: float = 1e-6,
+        damping: float = DEFAULT_DAMPING,
         tolerance: float = 1e-6,
         backend: Literal["daqp", "drake_clarabel"] = "daqp",
         *,

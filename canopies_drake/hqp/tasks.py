@@ -26,6 +26,18 @@ Conventions, derived from each task's stated intent (the paper's printed signs d
   the push. ρ̃ is [p_d − p; vec(o_d ∗ o⁻¹)] with the quaternion product's scalar part >= 0.
 * Hand-guiding (Eq. 30) is the admittance with K_p = 0, a_d = v_d = 0:
   (K_m/T + K_d) J q̇ = (K_m/T) v_prev + h_ext.
+* Singularity damping (not in the paper), on hand-guided sides only. Eq. (30) as exact rows
+  asks for unbounded joint rates where J loses rank (the operator drags the elbow straight or
+  folds the arm against a wall): only the velocity limits bound them, and the level then flips
+  between saturated solutions every tick, a chatter that also drags the CBF points across their
+  thresholds. So the rows get the slack weight
+  w = δ / (2 λ² D_t²), with δ the solver's damping (Q_i = δ I) and D_t = K_m/T + K_d of the
+  translational rows: the level's cost δ/2 |q̇|² + w |D J q̇ − b|² is then D_t² w times the
+  damped least squares |J q̇ − b/D|² + λ² |q̇|² in the translational rows (λ D_t/D_r in the
+  rotational ones), which leaves a relative error λ²/σ² along a direction of J whose singular
+  value σ is well above λ, and bounds the rates along one below it. λ = 0 keeps exact rows.
+  A side that tracks its reference keeps the paper's exact rows (Eqs. 23–29): its stiffness
+  holds the tool near a reachable reference, away from those singularities.
 * Joint limits (Eqs. 12–15) merge into one box row per joint:
   max(q̇_min, −φ (q − q_min)) <= q̇ <= min(q̇_max, φ (q_max − q)); when a joint is so far past
   a limit that the CBF asks for more than the velocity limit, both bounds become that limit
@@ -41,6 +53,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
+from canopies_drake.hqp.solver import DEFAULT_DAMPING
 from canopies_drake.joint_order import NUM_COMMANDED, SIDES
 from canopies_drake.kinematics import KinematicState
 
@@ -354,13 +367,20 @@ class Admittance(Task):
     of each side. :meth:`set_mode` switches one side between tracking its reference
     (autonomous) and hand-guiding (guided: K_p = 0, no reference, Section 5.2), the operational
     task switch of the high-level layer; :class:`HandGuiding` starts with every side guided.
+    ``singularity_damping`` is λ of the damped least squares on the guided sides (module
+    docstring; 0: exact rows).
     """
 
     name = "admittance"
     track_reference = True
 
-    def __init__(self, sides, gains, period: float, frames=None):
+    def __init__(self, sides, gains, period: float, frames=None, singularity_damping=0.0):
         self.sides = tuple(sides)
+        if not singularity_damping >= 0:
+            raise ValueError(
+                f"admittance: singularity_damping must be >= 0, got {singularity_damping}"
+            )
+        self.singularity_damping = float(singularity_damping)
         for s in self.sides:
             if s not in SIDES:
                 raise ValueError(f"admittance: unknown side {s!r}, expected one of {SIDES}")
@@ -372,8 +392,8 @@ class Admittance(Task):
 
     def set_mode(self, side: str, mass, damping, stiffness, track_reference: bool) -> None:
         """Sets ``side``'s gains and whether it tracks its reference (False: hand-guiding)."""
-        self.set_gains(side, mass, damping, stiffness)
         self.tracking[side] = track_reference
+        self.set_gains(side, mass, damping, stiffness)
 
     def set_gains(self, side: str, mass, damping, stiffness) -> None:
         """Changes K_m, K_d, K_p of ``side`` (6-vectors), e.g. when the FSM switches mode."""
@@ -388,6 +408,19 @@ class Admittance(Task):
         # (K_m / T + K_d) and K_m / T per side, reused every tick.
         self._D = {s: m / self.period + d for s, (m, d, _) in self.gains.items()}
         self._Km_T = {s: m / self.period for s, (m, _, _) in self.gains.items()}
+        # Damped least squares on the guided sides only (module docstring).
+        lam = self.singularity_damping
+        self._weight = np.concatenate(
+            [
+                np.full(
+                    6,
+                    1.0
+                    if lam == 0.0 or self.tracking[s]
+                    else DEFAULT_DAMPING / (2.0 * lam**2 * self._D[s][0] ** 2),
+                )
+                for s in self.sides
+            ]
+        )
 
     def rows(self, state, inputs):
         n = len(self.sides)
@@ -423,7 +456,7 @@ class Admittance(Task):
                 A[6 * k : 6 * k + 6],
                 b[6 * k : 6 * k + 6],
             )
-        return Rows(A, b, b)
+        return Rows(A, b, b, weight=self._weight)
 
 
 _IDENTITY_QUATERNION = np.array([1.0, 0.0, 0.0, 0.0])

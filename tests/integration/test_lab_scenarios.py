@@ -20,3 +20,17 @@ def test_safety_validation_keeps_every_distance_and_limit():
     summary = simulate(load_scenario("safety_validation")).summary
     assert summary["verdict"]["safety_respected"], summary["min_cbf_margin_m"]
     assert summary["largest_limit_excess"] < 1e-3
+
+
+@pytest.mark.slow
+def test_hand_guided_tool_moves_with_the_push_and_stops_at_each_constraint():
+    summary = simulate(load_scenario("hand_guiding_validation")).summary
+    assert summary["verdict"]["pass"], summary["verdict"]
+    free, *constrained = summary["pushes"]
+    # Free space: the tool goes where it is pulled, at about the admittance's F / K_d.
+    assert free["moved_along_push_m"] > 0.2
+    assert len(constrained) == 3
+    for push in constrained:
+        assert push["final_pull_n"] > 25.0  # the operator still pulls ...
+        assert push["final_speed_m_s"] < 0.005  # ... and the tool does not move
+        assert abs(push["closest_cbf_m"]) < 1e-3  # held at a threshold, not short of it

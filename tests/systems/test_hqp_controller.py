@@ -138,8 +138,13 @@ def test_guided_mode_follows_a_push_and_switching_back_is_continuous(loop):
     loop.goal("right", TrajectoryRequest(7, [(here[:3], here[3:])], from_measured=True))
     command = loop.out("joint_velocity_command")
     loop.set("mode", [0.0, 0.0])
-    loop.advance(0.05)
-    jump = np.abs(loop.out("joint_velocity_command") - command).max()
-    assert jump < 0.05
+    # Guided rows are damped least squares, autonomous ones exact (hqp.tasks): the command
+    # moves by the damping's residual, a few hundredths of rad/s, and settles within 0.1 s.
+    deviations = []
+    for _ in range(10):
+        loop.advance(0.01)
+        deviations.append(np.abs(loop.out("joint_velocity_command") - command).max())
+    assert max(deviations) < 0.1 and max(np.diff(deviations, prepend=0.0)) < 0.03
+    assert np.abs(loop.out("joint_velocity_command")).max() < 0.01
     loop.advance(0.5)
     np.testing.assert_allclose(loop.pose("right")[:3], here[:3], atol=2e-3)
