@@ -1,12 +1,16 @@
-"""``canopies-drake``: run scenarios from the command line.
+"""``canopies-drake``: run scenarios from the command line and read their run folders.
 
     canopies-drake run SCENARIO [--out DIR] [--name NAME] [--set key.path=value ...]
-                       [--no-recording]
+                       [--meshcat] [--no-recording] [--no-progress]
+    canopies-drake list
+    canopies-drake report DIR
     canopies-drake diagram SCENARIO [--out FILE.dot] [--depth N] [--set key.path=value ...]
 
-SCENARIO is a name under ``configs/scenarios/`` or a path to a scenario YAML file. Every
-``--set`` override is YAML (``--set station.time_step=0.001``). Bad input prints one line
-naming the file or option, the key and the expected form, and exits with status 2.
+SCENARIO is a name under ``configs/scenarios/`` (``list`` shows them) or a path to a scenario
+YAML file. Every ``--set`` override is YAML (``--set station.time_step=0.001``). Bad input
+prints one line naming the file or option, the key and the expected form, and exits with
+status 2. A run stopped by Ctrl-C (status 130) or by an error during the simulation (status 1)
+still writes its run folder, marked ``interrupted`` in ``summary.json``.
 """
 
 from __future__ import annotations
@@ -15,9 +19,23 @@ import argparse
 import sys
 from pathlib import Path
 
-from canopies_drake.config import ConfigError
+from canopies_drake.config import CONFIGS_DIR, ConfigError
 from canopies_drake.run_folder import RunFolderError
 from canopies_drake.scenarios import load_scenario
+
+#: Exit status of a run stopped by Ctrl-C (128 + SIGINT, as shells report it).
+EXIT_INTERRUPTED = 130
+
+
+def _add_overrides(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario field (YAML value)",
+    )
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -27,15 +45,19 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", help="scenario name (configs/scenarios/NAME.yaml) or YAML path")
     run.add_argument("--out", default="runs", help="parent directory of the run folder")
     run.add_argument("--name", default=None, help="run folder name (default: a timestamp)")
+    _add_overrides(run)
     run.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario field (YAML value)",
+        "--meshcat",
+        action="store_true",
+        help="show the run live in Meshcat (paced at real time; prints the viewer's URL)",
     )
     run.add_argument("--no-recording", action="store_true", help="skip recording.html")
+    run.add_argument(
+        "--no-progress", action="store_true", help="no progress bar (none unless stderr is a tty)"
+    )
+    commands.add_parser("list", help="list the scenarios under configs/scenarios/")
+    report = commands.add_parser("report", help="print a run folder's verdict and figures")
+    report.add_argument("folder", help="a run folder written by `canopies-drake run`")
     diagram = commands.add_parser(
         "diagram", help="write the harvest diagram's Graphviz (Figure 2 of the paper)"
     )
@@ -44,15 +66,16 @@ def _parser() -> argparse.ArgumentParser:
     diagram.add_argument(
         "--depth", type=int, default=1, help="subsystem depth to expand (1: the layers)"
     )
-    diagram.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario field (YAML value)",
-    )
+    _add_overrides(diagram)
     return parser
+
+
+def _error(message) -> int:
+    print(f"canopies-drake: error: {message}", file=sys.stderr)
+    return 2
+
+
+# --- diagram ---------------------------------------------------------------------------------
 
 
 def _write_diagram(args) -> str:
@@ -71,28 +94,159 @@ def _write_diagram(args) -> str:
     return f"wrote {path}"
 
 
+# --- list ------------------------------------------------------------------------------------
+
+
+def _description(path: Path) -> str:
+    """The scenario file's leading comment block, joined into one line."""
+    lines = []
+    for line in path.read_text().splitlines():
+        if not line.startswith("#"):
+            break
+        lines.append(line.lstrip("#").strip())
+    return " ".join(lines)
+
+
+def scenario_list(width: int = 100) -> str:
+    """One line per scenario under ``configs/scenarios/``: its name and the start of its
+    leading comment, cut to ``width`` characters."""
+    paths = sorted((CONFIGS_DIR / "scenarios").glob("*.yaml"))
+    pad = max(len(p.stem) for p in paths) + 2
+    rows = []
+    for p in paths:
+        text = _description(p)
+        room = width - pad
+        if len(text) > room:
+            text = text[: room - 3].rstrip() + "..."
+        rows.append(f"{p.stem:<{pad}}{text}")
+    return "\n".join(rows)
+
+
+# --- report ----------------------------------------------------------------------------------
+
+
+def _value(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, dict):
+        return ", ".join(f"{k}={_value(v)}" for k, v in value.items())
+    if isinstance(value, list):
+        return "; ".join(_value(v) for v in value)
+    return str(value)
+
+
+def report(folder: str) -> str:
+    """The run folder's verdict, its summary's figures and its events, as text."""
+    from canopies_drake.analysis import format_verdict, load_run
+
+    run = load_run(folder)
+    lines = [format_verdict(run)]
+    interrupted = run.summary.get("interrupted")
+    if interrupted:
+        lines.append(f"interrupted at t = {interrupted['at_s']:.2f} s: {interrupted['reason']}")
+    lines.append("figures:")
+    for key, value in run.summary.items():
+        if key not in ("verdict", "interrupted"):
+            lines.append(f"  {key}: {_value(value)}")
+    lines.append(f"events ({len(run.events)}):")
+    for e in run.events:
+        detail = {k: v for k, v in e.items() if k not in ("time", "kind", "phase", "side", "bunch")}
+        what = f"{e.get('kind', '?'):<16} -> {e.get('phase', '?'):<14} {e.get('side', '')} "
+        what += f"{e.get('bunch', '')} {_value(detail) if detail else ''}"
+        lines.append(f"  {float(e.get('time', float('nan'))):8.2f} s  {what.rstrip()}")
+    return "\n".join(lines)
+
+
+# --- run -------------------------------------------------------------------------------------
+
+
+class ProgressBar:
+    """A one-line progress bar on ``stream``: simulated time against the duration, the
+    real-time factor so far and the wall time left at that rate."""
+
+    def __init__(self, stream=sys.stderr, width: int = 30):
+        self._stream, self._width = stream, width
+
+    def __call__(self, t: float, duration: float, wall: float) -> None:
+        frac = min(1.0, t / duration) if duration > 0 else 1.0
+        filled = round(frac * self._width)
+        rtf = t / wall if wall > 0 else float("inf")
+        left = (duration - t) / rtf if rtf > 0 else float("inf")
+        self._stream.write(
+            f"\r[{'#' * filled}{'.' * (self._width - filled)}] {t:6.1f}/{duration:.1f} s"
+            f"  {rtf:4.1f}x real time  ~{left:4.0f} s left "
+        )
+        self._stream.flush()
+
+    def close(self) -> None:
+        self._stream.write("\n")
+        self._stream.flush()
+
+
+def _run(args) -> int:
+    try:
+        scenario = load_scenario(args.scenario, args.overrides)
+        from canopies_drake.runner import RunInterrupted, run  # Drake only when needed
+    except ConfigError as e:
+        return _error(e)
+    meshcat = None
+    if args.meshcat:
+        from pydrake.geometry import Meshcat
+
+        meshcat = Meshcat()
+        print(f"meshcat: {meshcat.web_url()} (open it to watch the run)", flush=True)
+    bar = None if args.no_progress or not sys.stderr.isatty() else ProgressBar()
+    try:
+        folder = run(
+            scenario,
+            args.out,
+            name=args.name,
+            record=not args.no_recording,
+            meshcat=meshcat,
+            progress=bar,
+            live=args.meshcat,
+        )
+    except (ConfigError, RunFolderError) as e:
+        return _error(e)
+    except RunInterrupted as e:
+        if bar is not None:
+            bar.close()
+        print(f"canopies-drake: {e}", file=sys.stderr)
+        return EXIT_INTERRUPTED if isinstance(e.__cause__, KeyboardInterrupt) else 1
+    except KeyboardInterrupt:  # before the simulation started: no folder was written
+        print("canopies-drake: interrupted before the simulation; no run folder", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if bar is not None:
+        bar.close()
+    print(f"run folder: {folder}")
+    print(f"  summary:   {folder / 'summary.json'}  (canopies-drake report {folder})")
+    if not args.no_recording:
+        print(f"  recording: {folder / 'recording.html'} (open in a browser)")
+    if args.meshcat and sys.stdin.isatty():
+        input("Meshcat stays up until you press Enter ")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.command == "list":
+        print(scenario_list())
+        return 0
+    if args.command == "report":
+        from canopies_drake.analysis import RunDataError
+
+        try:
+            print(report(args.folder))
+        except RunDataError as e:
+            return _error(e)
+        return 0
     if args.command == "diagram":
         try:
             print(_write_diagram(args))
         except (ConfigError, OSError) as e:
-            print(f"canopies-drake: error: {e}", file=sys.stderr)
-            return 2
+            return _error(e)
         return 0
-    try:
-        scenario = load_scenario(args.scenario, args.overrides)
-        from canopies_drake.runner import run  # imports Drake's systems only when needed
-
-        folder = run(scenario, args.out, name=args.name, record=not args.no_recording)
-    except (ConfigError, RunFolderError) as e:
-        print(f"canopies-drake: error: {e}", file=sys.stderr)
-        return 2
-    print(f"run folder: {folder}")
-    print(f"  summary:   {folder / 'summary.json'}")
-    if not args.no_recording:
-        print(f"  recording: {folder / 'recording.html'} (open in a browser)")
-    return 0
+    return _run(args)
 
 
 if __name__ == "__main__":

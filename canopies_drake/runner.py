@@ -9,12 +9,20 @@ once complete (:class:`canopies_drake.run_folder.RunFolder`).
 
 Experiments (``scenario.experiment``): ``hold`` — the station alone at its home pose, zero
 commands; ``harvest`` — the whole architecture (:func:`canopies_drake.diagram.
-build_harvest_diagram`), run until the FSM is done or ``duration`` runs out.
+build_harvest_diagram`), run until the FSM is done or ``duration`` runs out; ``lab`` — Section
+6.1's validations (:func:`canopies_drake.diagram.build_lab_diagram`).
+
+A run stopped by Ctrl-C or by an exception once the simulation has started still writes its
+folder, with everything logged up to then: ``summary.json`` then holds ``interrupted`` (the
+cause and the simulated time) and a failing verdict, and :func:`run` raises
+:class:`RunInterrupted` naming the folder. A failure before the simulation starts (a bad
+scenario, a diagram that does not build) leaves no folder.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,13 +56,30 @@ LOG_PERIOD = 0.01
 CBF_TOLERANCE = 2e-3
 
 
+#: Called after every simulated chunk with (simulated time [s], duration [s], wall time [s]).
+Progress = Callable[[float, float, float], None]
+#: Simulated time between progress reports and FSM checks [s].
+CHUNK = 0.5
+
+
 @dataclass
 class Run:
-    """What a simulation leaves behind for the run folder."""
+    """What a simulation leaves behind for the run folder; ``interruption`` is the Ctrl-C or
+    exception that stopped it early (``None`` when it ran to its end)."""
 
     arrays: dict[str, np.ndarray]
     events: list[dict]
     summary: dict
+    interruption: BaseException | None = None
+
+
+class RunInterrupted(Exception):
+    """A run stopped early; its folder (``folder``) was written with what was logged, and
+    ``summary.json`` says why (``reason``) and when (``at_s``). The cause is ``__cause__``."""
+
+    def __init__(self, folder: Path, reason: str, at_s: float):
+        super().__init__(f"run interrupted at t = {at_s:.2f} s ({reason}); run folder: {folder}")
+        self.folder, self.reason, self.at_s = folder, reason, at_s
 
 
 def _hold_diagram(scenario: Scenario, meshcat: Meshcat | None):
@@ -105,8 +130,18 @@ def _arrays(loggers: dict[str, VectorLogSink], context) -> dict[str, np.ndarray]
     return arrays
 
 
-def simulate(scenario: Scenario, meshcat: Meshcat | None = None) -> Run:
-    """Simulates ``scenario``; returns its time series, events and summary."""
+def simulate(
+    scenario: Scenario,
+    meshcat: Meshcat | None = None,
+    *,
+    progress: Progress | None = None,
+    live: bool = False,
+) -> Run:
+    """Simulates ``scenario``; returns its time series, events and summary.
+
+    ``meshcat`` records the run (and shows it as it goes with ``live``, which also paces the
+    simulation at real time). A Ctrl-C or exception during the simulation ends it early and is
+    returned in :attr:`Run.interruption`, with the summary of what was logged."""
     robot, _ = resolve(scenario)
     if scenario.experiment == "harvest":
         from canopies_drake.diagram import build_harvest_diagram
@@ -124,10 +159,11 @@ def simulate(scenario: Scenario, meshcat: Meshcat | None = None) -> Run:
         diagram, station, loggers, visualizer, fsm = _hold_diagram(scenario, meshcat)
         h = None
     simulator = Simulator(diagram)
+    if live:
+        simulator.set_target_realtime_rate(1.0)
     context = simulator.get_mutable_context()
     if visualizer is not None:
-        visualizer.StartRecording(set_transforms_while_recording=False)
-    simulator.Initialize()
+        visualizer.StartRecording(set_transforms_while_recording=live)
     start = time.perf_counter()
     done_phase = None
     if fsm is not None:
@@ -135,13 +171,20 @@ def simulate(scenario: Scenario, meshcat: Meshcat | None = None) -> Run:
 
         done_phase = Phase.DONE
         fsm_context = fsm.GetMyContextFromRoot(context)
-    while context.get_time() < scenario.duration - 1e-9:
-        simulator.AdvanceTo(min(scenario.duration, context.get_time() + 0.5))
-        if (
-            done_phase is not None
-            and int(fsm.GetOutputPort("fsm_phase").Eval(fsm_context)[0]) == done_phase
-        ):
-            break
+    interruption = None
+    try:
+        simulator.Initialize()
+        while context.get_time() < scenario.duration - 1e-9:
+            simulator.AdvanceTo(min(scenario.duration, context.get_time() + CHUNK))
+            if progress is not None:
+                progress(context.get_time(), scenario.duration, time.perf_counter() - start)
+            if (
+                done_phase is not None
+                and int(fsm.GetOutputPort("fsm_phase").Eval(fsm_context)[0]) == done_phase
+            ):
+                break
+    except (KeyboardInterrupt, Exception) as e:  # the folder still gets what was logged
+        interruption = e
     wall = time.perf_counter() - start
     if visualizer is not None:
         visualizer.StopRecording()
@@ -150,22 +193,37 @@ def simulate(scenario: Scenario, meshcat: Meshcat | None = None) -> Run:
     events = []
     if fsm is not None:
         events = [e.as_dict() for e in fsm.GetOutputPort("events").Eval(fsm_context)]
+    t_end = float(context.get_time())
     summary = {
         "experiment": scenario.experiment,
-        "simulated_time_s": float(context.get_time()),
+        "simulated_time_s": t_end,
         "wall_time_s": wall,
-        "real_time_factor": float(context.get_time()) / wall,
+        "real_time_factor": t_end / wall if wall > 0 else None,
+        "interrupted": None,
     }
+    try:
+        summary.update(_figures(scenario, robot, station, context, arrays, events, h))
+    except Exception:
+        if interruption is None:
+            raise
+        # Too little was logged for the experiment's figures (e.g. stopped at t = 0).
+    if interruption is not None:
+        reason = type(interruption).__name__
+        if str(interruption):
+            reason += f": {interruption}"
+        summary["interrupted"] = {"reason": reason, "at_s": t_end}
+        summary["verdict"] = {**summary.get("verdict", {}), "interrupted": True, "pass": False}
+    return Run(arrays, events, summary, interruption)
+
+
+def _figures(scenario, robot, station, context, arrays, events, h) -> dict:
     if scenario.experiment == "harvest":
-        summary.update(_harvest_summary(scenario, robot, station, context, arrays, events, h))
-    elif scenario.experiment == "lab":
-        summary.update(_lab_summary(scenario, robot, context, arrays, h))
-    else:
-        home = home_positions(robot, scenario.initial_base_pose)
-        q = arrays["joint_position_measured"]
-        summary["max_home_deviation"] = float(np.max(np.abs(q - home[None, :])))
-        summary["verdict"] = {"pass": summary["max_home_deviation"] < 0.01}
-    return Run(arrays, events, summary)
+        return _harvest_summary(scenario, robot, station, context, arrays, events, h)
+    if scenario.experiment == "lab":
+        return _lab_summary(scenario, robot, context, arrays, h)
+    home = home_positions(robot, scenario.initial_base_pose)
+    deviation = float(np.max(np.abs(arrays["joint_position_measured"] - home[None, :])))
+    return {"max_home_deviation": deviation, "verdict": {"pass": deviation < 0.01}}
 
 
 def _bunch_in_box(station: Station, context, index: int) -> bool:
@@ -336,17 +394,24 @@ def run(
     name: str | None = None,
     record: bool = True,
     meshcat: Meshcat | None = None,
+    progress: Progress | None = None,
+    live: bool = False,
 ) -> Path:
     """Runs ``scenario`` and writes its run folder under ``out_dir``; returns the folder.
 
     The run folder is created before the simulation starts, so a bad ``out_dir`` fails at once
-    and nothing half-written is left behind if the run fails.
+    and nothing half-written is left behind if the run fails before the simulation. A run that
+    the simulation's Ctrl-C or exception stops writes its folder and raises
+    :class:`RunInterrupted` (module docstring). ``live`` shows the run in ``meshcat`` as it
+    goes, at real time; ``progress`` is called after every simulated chunk.
     """
     resolve(scenario)  # a bad robot or controller file fails before any folder exists
     with RunFolder.create(out_dir, name) as folder:
-        if record and meshcat is None:
+        if (record or live) and meshcat is None:
             meshcat = Meshcat()
-        result = simulate(scenario, meshcat if record else None)
+        result = simulate(
+            scenario, meshcat if record or live else None, progress=progress, live=live
+        )
         folder.write_npz("timeseries.npz", **result.arrays)
         for event in result.events:
             folder.append_jsonl("events.jsonl", event)
@@ -358,4 +423,9 @@ def run(
         folder.write_json("summary.json", result.summary)
         if record:
             folder.write_text("recording.html", meshcat.StaticHtml())
+    if result.interruption is not None:
+        info = result.summary["interrupted"]
+        raise RunInterrupted(folder.final_path, info["reason"], info["at_s"]) from (
+            result.interruption
+        )
     return folder.final_path

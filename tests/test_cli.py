@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 import yaml
 
+from canopies_drake import cli
+from canopies_drake.analysis import load_run
 from canopies_drake.cli import main
-from canopies_drake.config import load_typed
+from canopies_drake.config import CONFIGS_DIR, load_typed
 from canopies_drake.scenarios import Scenario
 
 
@@ -93,3 +95,74 @@ def test_diagram_writes_the_graphviz_of_every_layer(tmp_path, capsys):
     assert [p.name for p in tmp_path.iterdir()] == ["harvest.dot"]
     assert main(["diagram", "home_pose", "--out", str(tmp_path / "no" / "x.dot")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_list_names_every_scenario_with_its_description(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    names = [line.split()[0] for line in out]
+    assert names == sorted(p.stem for p in (CONFIGS_DIR / "scenarios").glob("*.yaml"))
+    assert "semi_autonomous_harvest" in names and all(len(line.split()) > 3 for line in out)
+
+
+def test_report_prints_the_verdict_figures_and_events(tmp_path, capsys):
+    argv = ["run", "home_pose", "--out", str(tmp_path), "--name", "r", "--no-recording"]
+    assert main(argv + ["--set", "duration=0.3"]) == 0
+    capsys.readouterr()
+    assert main(["report", str(tmp_path / "r")]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("r: PASS")
+    assert "max_home_deviation:" in out and "real_time_factor:" in out and "events (0):" in out
+
+
+@pytest.mark.parametrize(
+    "make_folder, message",
+    [
+        (lambda p: p / "missing", "does not exist"),
+        (lambda p: (p / "empty").mkdir() or p / "empty", "is incomplete: missing"),
+    ],
+)
+def test_report_of_a_bad_folder_is_one_clear_error(tmp_path, capsys, make_folder, message):
+    folder = make_folder(tmp_path)
+    assert main(["report", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and str(folder) in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize(
+    "raised, status, reason",
+    [(KeyboardInterrupt, 130, "KeyboardInterrupt"), (RuntimeError, 1, "RuntimeError: boom")],
+)
+def test_a_stopped_run_leaves_a_complete_folder_marked_interrupted(
+    tmp_path, capsys, monkeypatch, raised, status, reason
+):
+    """Ctrl-C (or a failure) after the first simulated chunk, through the progress bar."""
+
+    def stop(self, t, duration, wall):
+        if t >= 0.5:
+            raise raised("boom") if raised is RuntimeError else raised()
+
+    monkeypatch.setattr(cli.ProgressBar, "__call__", stop)
+    monkeypatch.setattr(cli.sys.stderr, "isatty", lambda: True)
+    argv = ["run", "home_pose", "--out", str(tmp_path), "--name", "r", "--set", "duration=2.0"]
+    assert main(argv) == status
+    err = capsys.readouterr().err
+    folder = tmp_path / "r"
+    assert f"run interrupted at t = 0.50 s ({reason})" in err and str(folder) in err
+    assert [p.name for p in tmp_path.iterdir()] == ["r"]  # published, nothing partial
+    run = load_run(folder)  # every file there and readable
+    assert run.summary["interrupted"] == {"reason": reason, "at_s": 0.5}
+    assert run.summary["verdict"]["interrupted"] and not run.summary["verdict"]["pass"]
+    assert run.t[-1] == pytest.approx(0.5) and (folder / "recording.html").stat().st_size > 2e6
+    assert main(["report", str(folder)]) == 0
+    assert f"interrupted at t = 0.50 s: {reason}" in capsys.readouterr().out
+
+
+def test_meshcat_run_prints_the_viewer_url_and_does_not_wait_without_a_terminal(
+    tmp_path, capsys, monkeypatch
+):
+    monkeypatch.setattr(cli.sys.stdin, "isatty", lambda: False)
+    argv = ["run", "home_pose", "--out", str(tmp_path), "--meshcat", "--no-recording"]
+    assert main(argv + ["--set", "duration=0.3"]) == 0
+    out = capsys.readouterr().out
+    assert "meshcat: http://" in out and "run folder:" in out
