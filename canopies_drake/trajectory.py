@@ -79,7 +79,7 @@ def _require_positive(name: str, value) -> float:
 
 
 def _as_position(name: str, p) -> np.ndarray:
-    p = np.asarray(p, dtype=float)
+    p = np.array(p, dtype=float)  # a copy: trajectories own their arrays
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise ValueError(f"{name} must be 3 finite numbers [m], got {p!r}")
     return p

@@ -112,6 +112,10 @@ class Event:
 
 @dataclass(frozen=True)
 class _State:
+    """The machine's abstract state. It is replaced, never mutated, and owns its arrays (none
+    is a view of an input's value), so a copy of it is the state itself: that spares Drake a
+    deep copy of the growing event log at every update."""
+
     phase: Phase = Phase.DETECT_HEAD
     since: float = 0.0
     side: str = "left"
@@ -129,6 +133,12 @@ class _State:
     payloads: tuple = ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
     finished: tuple = ()  # bunches harvested or given up
     events: tuple = ()
+
+    def __copy__(self):
+        return self
+
+    def __deepcopy__(self, memo):
+        return self
 
 
 def approach_pose(p_target: np.ndarray, p_torso: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -303,7 +313,7 @@ class HarvestFSM(LeafSystem):
     def _grasp_poses(self, context, p_peduncle):
         torso_W = self._base(context) @ self._torso_B
         quat, z = approach_pose(p_peduncle, torso_W)
-        p = np.asarray(p_peduncle, float)
+        p = np.array(p_peduncle, float)  # a copy: it goes into the state
         return (p - self._config.pre_grasp_distance * z, quat), (p, quat)
 
     # -- events ---------------------------------------------------------------------------
