@@ -221,6 +221,8 @@ class ControllerConfig:
     torso and arm joints (16 entries, in command order after the base).
     ``singularity_damping`` (not in the paper) is λ of the damped least squares of hand-guided
     tools, in m/s of tool velocity per unit joint rate (:mod:`canopies_drake.hqp.tasks`; 0: exact).
+    ``base_heading_gain`` (not in the paper) [1/s] turns the base back to its parked heading at
+    the posture level (:class:`canopies_drake.hqp.tasks.Posture`; 0: only kept still).
     """
 
     period: float = 0.01
@@ -234,6 +236,7 @@ class ControllerConfig:
     autonomous: AdmittanceGains = field(default_factory=AdmittanceGains)
     guided: AdmittanceGains = field(default_factory=lambda: AdmittanceGains(stiffness=[0.0, 0.0]))
     posture_gain: list[float] = field(default_factory=lambda: [2.0, 0.5] + [10.0] * 14)
+    base_heading_gain: float = 0.5
     singularity_damping: float = 0.01
 
     def validate(self) -> None:
@@ -247,6 +250,10 @@ class ControllerConfig:
         for key in ("joint_limit_gain", "virtual_wall_gain", "self_collision_gain"):
             if not getattr(self, key) > 0:
                 raise ValueError(f"{key}: expected a positive gain [1/s], got {getattr(self, key)}")
+        if not self.base_heading_gain >= 0:
+            raise ValueError(
+                f"base_heading_gain: expected >= 0 [1/s], got {self.base_heading_gain}"
+            )
         if len(self.posture_gain) != 16:
             raise ValueError(f"posture_gain: expected 16 gains, got {len(self.posture_gain)}")
         if self.guided.stiffness != [0.0, 0.0]:

@@ -162,12 +162,16 @@ def build_hierarchy(
     controller: ControllerConfig,
     point_names: tuple[str, ...],
     home_q16: np.ndarray,
-    velocity_scale: float = 1.0,
+    velocity_scale: float | np.ndarray = 1.0,
+    base_yaw: float | None = None,
 ) -> Hierarchy:
     """Builds the tasks of ``config`` with the robot's limits and Table 2's parameters.
 
     ``home_q16`` is the posture task's default target (torso and arms); ``velocity_scale``
-    shrinks every joint velocity limit (the paper's Section 6.1.1 uses ±0.5 rad/s).
+    shrinks the joint velocity limits, one factor for all or one per command (0 holds that
+    command; the paper's Section 6.1.1 uses ±0.5 rad/s);
+    ``base_yaw`` is the parked heading the posture task turns the base back to (with
+    ``controller.base_heading_gain``; None: the base is only kept still).
     """
     safety = robot.safety
     thresholds = controller.self_collision_min_distance
@@ -218,6 +222,13 @@ def build_hierarchy(
                     )
                 )
             else:
-                tasks.append(Posture(spec.gain or controller.posture_gain, home_q16))
+                tasks.append(
+                    Posture(
+                        spec.gain or controller.posture_gain,
+                        home_q16,
+                        base_yaw=base_yaw,
+                        base_yaw_gain=controller.base_heading_gain,
+                    )
+                )
         levels.append((level.name, tasks))
     return Hierarchy(levels)

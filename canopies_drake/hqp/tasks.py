@@ -542,16 +542,28 @@ class Posture(Task):
 
     The paper's K_jc has no base entries; a tracked base should not creep while the arms work,
     so at this lowest priority the base rows weigh ``base_weight`` times a joint row and the
-    base moves only when a higher level needs it. The target
-    comes from ``inputs.posture``/``posture_rate`` when given, else from the fixed ``q_desired``
-    (16) with zero rate.
+    base moves only when a higher level needs it. With ``base_yaw`` (the parked heading, rad)
+    the ω row is ω = ``base_yaw_gain`` · (base_yaw − θ) (angle wrapped to ±π) instead: once a
+    higher level has turned the base (carrying a bunch to the box, the whole body turns base
+    and torso against each other), it turns back and the torso and arms follow, so the next
+    bunch starts from the parked pose. The target comes from ``inputs.posture``/
+    ``posture_rate`` when given, else from the fixed ``q_desired`` (16) with zero rate.
     """
 
     name = "posture"
 
-    def __init__(self, gain, q_desired, base_weight: float = 1e6):
+    def __init__(
+        self,
+        gain,
+        q_desired,
+        base_weight: float = 1e6,
+        base_yaw: float | None = None,
+        base_yaw_gain: float = 0.0,
+    ):
         self.gain = np.asarray(gain, float)
         self.q_desired = np.asarray(q_desired, float)
+        self.base_yaw = None if base_yaw is None else float(base_yaw)
+        self.base_yaw_gain = float(base_yaw_gain)
         self._weight = np.r_[base_weight, base_weight, np.ones(16)]
         self._weight.setflags(write=False)
         if self.gain.shape != (16,) or self.q_desired.shape != (16,):
@@ -566,6 +578,8 @@ class Posture(Task):
         q_d = self.q_desired if inputs.posture is None else inputs.posture
         b = np.zeros(NUM_COMMANDED)
         b[2:] = self.gain * (q_d - state.q[3:])
+        if self.base_yaw is not None:
+            b[1] = self.base_yaw_gain * math.remainder(self.base_yaw - state.q[2], 2 * math.pi)
         if inputs.posture_rate is not None:
             b[2:] += inputs.posture_rate
         return Rows(self._A, b, b, weight=self._weight)

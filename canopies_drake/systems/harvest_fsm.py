@@ -21,6 +21,11 @@ from the torso axis to the bunch, fingers opening along the row (TCP x horizonta
 close around the hanging peduncle; the pre-grasp pose backs off ``pre_grasp_distance`` along
 that approach. The bunch is carried in the same orientation, so it keeps hanging.
 
+Gaze: ``head_position`` is [pan, tilt] at the robot's first update; the head sits on the torso,
+so as the base or torso turns (the whole-body controller may counter-rotate them, e.g. to
+carry a bunch to the box) the pan command turns the other way and the head camera keeps its
+heading in W, looking at the row it was aimed at: pan = pan_0 − (yaw_base + yaw_torso − yaw_0).
+
 .. code-block:: yaml
 
     name: harvest_fsm
@@ -133,6 +138,7 @@ class _State:
     payloads: tuple = ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
     finished: tuple = ()  # bunches harvested or given up
     events: tuple = ()
+    gaze_yaw: float | None = None  # base + torso yaw at the first update [rad] (Gaze)
 
     def __copy__(self):
         return self
@@ -198,10 +204,8 @@ class HarvestFSM(LeafSystem):
         self.DeclareVectorOutputPort(
             "mode", 2, lambda c, out: out.SetFromVector(self._get(c).modes)
         )
-        head = list(config.head_position) or [0.0, 0.0]
-        self.DeclareVectorOutputPort(
-            "head_position_command", 2, lambda c, out: out.SetFromVector(head)
-        )
+        self._head = np.array(config.head_position or [0.0, 0.0], float)
+        self.DeclareVectorOutputPort("head_position_command", 2, self._calc_head)
         self.DeclareAbstractOutputPort(
             "perception_request",
             lambda: AbstractValue.Make(PerceptionRequest(1, "head")),
@@ -328,9 +332,23 @@ class HarvestFSM(LeafSystem):
         s = self._enter(s, context.get_time(), Phase.DETECT_HEAD)
         state.get_mutable_abstract_state(int(self._state)).set_value(s)
 
+    def _heading(self, context) -> float:
+        """Yaw of the torso (base yaw + torso yaw) in W [rad]."""
+        q = self._q.Eval(context)
+        return float(q[2] + q[3])
+
+    def _calc_head(self, context, output):
+        gaze = self._get(context).gaze_yaw
+        head = self._head.copy()
+        if gaze is not None:
+            head[0] -= self._heading(context) - gaze
+        output.SetFromVector(head)
+
     def _update(self, context, state):
         s = self._get(context)
         t = context.get_time()
+        if s.gaze_yaw is None:
+            s = dataclasses.replace(s, gaze_yaw=self._heading(context))
         s = self._step(context, s, t)
         state.get_mutable_abstract_state(int(self._state)).set_value(s)
 

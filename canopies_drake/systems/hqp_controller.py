@@ -68,8 +68,9 @@ class HQPControllerSystem(LeafSystem):
     """The HQP controller; see the module docstring for ports and conventions.
 
     ``hierarchy`` names a file of ``configs/hierarchies``; ``home`` is the 19-vector whose
-    torso and arm entries are the posture task's default target; ``velocity_scale`` shrinks the
-    joint velocity limits (Section 6.1.1 runs at ±0.5 rad/s).
+    torso and arm entries are the posture task's default target and whose base yaw is the
+    parked heading it turns the base back to; ``velocity_scale`` shrinks the joint velocity
+    limits (Section 6.1.1 runs at ±0.5 rad/s): one factor, or one per command (0 holds it).
     """
 
     def __init__(
@@ -78,7 +79,7 @@ class HQPControllerSystem(LeafSystem):
         controller: ControllerConfig,
         home: np.ndarray,
         hierarchy: str = "figure11_admittance_posture",
-        velocity_scale: float = 1.0,
+        velocity_scale: float | np.ndarray = 1.0,
     ):
         super().__init__()
         self._config = controller
@@ -90,6 +91,7 @@ class HQPControllerSystem(LeafSystem):
             kinematics.point_names,
             np.asarray(home)[3:],
             velocity_scale,
+            base_yaw=float(home[2]),
         )
         self._core = HQPController(kinematics, self._hierarchy, HierarchicalQP(NUM_COMMANDED))
         self._admittance = next(

@@ -8,6 +8,7 @@ from canopies_drake.hqp.hierarchy import build_hierarchy, load_hierarchy_config
 from canopies_drake.hqp.tasks import (
     Admittance,
     EndEffectorReference,
+    Posture,
     SelfCollisions,
     TaskInputs,
     orientation_error,
@@ -191,3 +192,18 @@ def test_compiled_orientation_error_matches_the_reference():
         np.testing.assert_allclose(
             _orientation_error(q_d, R), orientation_error(q_d, R), atol=1e-12
         )
+
+
+def test_posture_turns_the_base_back_to_its_parked_heading():
+    home = np.zeros(16)
+    still = Posture(np.ones(16), home)
+    parked = Posture(np.ones(16), home, base_yaw=3.0, base_yaw_gain=0.5)
+
+    class State:
+        q = np.r_[0.0, 0.0, -3.0, np.zeros(16)]  # 0.283 rad past -pi from the parked 3.0
+
+    assert still.rows(State, TaskInputs()).lower[:2].tolist() == [0.0, 0.0]
+    rows = parked.rows(State, TaskInputs())
+    # The short way round: 3.0 - (-3.0) wraps to 6.0 - 2 pi = -0.283 rad.
+    assert rows.lower[1] == pytest.approx(0.5 * (6.0 - 2 * np.pi))
+    assert rows.upper[1] == rows.lower[1] and rows.lower[0] == 0.0

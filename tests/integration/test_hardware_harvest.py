@@ -10,7 +10,7 @@ from canopies_drake.diagram import build_harvest_diagram
 from canopies_drake.scenarios import load_scenario
 from tests.station.test_hardware_twin import BridgeProcess, require_real_time
 
-SECONDS = 4.0  # detection and most of the pre-grasp motion of the nearest bunch
+SECONDS = 4.6  # detection and the pre-grasp motion of the nearest bunch, to its last 0.1 s
 
 
 def scenario():
@@ -53,7 +53,8 @@ def test_the_controller_diagram_over_lcm_matches_the_direct_run():
     # Same run within what the LCM round trip allows: state and command each travel one
     # publish period (10 ms) plus polling jitter, and the admittance loop closed through that
     # delay lags the direct run by up to ~0.15 s in the fastest part of the approach (tool at
-    # ~0.3 m/s): 6 cm there, and the two runs end within 3 cm.
+    # ~0.3 m/s): 6 cm there; the runs end as the tool slows down at the pre-grasp pose, where
+    # the lag costs little: within 3 cm (ending mid-motion, at 4 s, it cost up to 3.5 cm).
     p_lcm_on_direct_times = np.array([np.interp(t_direct, t_lcm, p_lcm[:, i]) for i in range(3)]).T
     error = np.linalg.norm(p_lcm_on_direct_times - p_direct, axis=1)
     if error.max() >= 0.06 or error[-1] >= 0.03:

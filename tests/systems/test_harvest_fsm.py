@@ -203,3 +203,16 @@ def test_the_arm_on_the_bunch_side_is_used(y, side):
     assert rig.run(5.0, until=Phase.PRE_GRASP)
     assert rig.out("goal_" + side).request_id == 2  # 1 was the start-up hold
     assert BunchConfig  # the scripted table stands in for the vineyard's bunches
+
+
+def test_the_head_keeps_its_heading_in_world_when_the_base_and_torso_turn():
+    rig = Rig({}, HarvestConfig(head_position=[0.2, 0.5]))
+    q = rig.fsm.GetInputPort("joint_position_measured")
+    c = rig.fsm.GetMyContextFromRoot(rig.context)
+    q.FixValue(c, np.r_[0.0, 0.0, 0.1, -0.05, np.zeros(15)])  # heading 0.05 rad at the first update
+    rig.run(0.1)
+    np.testing.assert_allclose(rig.out("head_position_command"), [0.2, 0.5])
+    # The controller turns the base +0.6 rad and the torso -0.2: the head pans -0.4.
+    q.FixValue(c, np.r_[0.3, 0.1, 0.7, -0.25, np.zeros(15)])
+    rig.run(0.1)
+    np.testing.assert_allclose(rig.out("head_position_command"), [-0.2, 0.5])
