@@ -145,7 +145,7 @@ def _add_logging(builder, scenario, S, ctrl, ee, trajectory, filters, operator, 
             RecordingMarkers(
                 meshcat,
                 1 / scenario.recording_fps,
-                detection_slots=len(scenario.vineyard.bunches),
+                detection_slots=len(scenario.vineyard.layout()),
             ),
         )
         for s in SIDES:
@@ -198,7 +198,7 @@ def build_harvest_diagram(
                 f"(got {scenario.perception!r})"
             )
         station = None
-        interface_options.setdefault("bunch_status_size", 2 * len(scenario.vineyard.bunches))
+        interface_options.setdefault("bunch_status_size", 2 * len(scenario.vineyard.layout()))
         S = builder.AddNamedSystem(
             "station",
             make_hardware_interface(
@@ -218,7 +218,7 @@ def build_harvest_diagram(
         perception, _ = add_perception(builder, station, PerceptionConfig())
     else:
         perception = builder.AddNamedSystem(
-            "perception", ScriptedPerception.from_bunches(scenario.vineyard.bunches)
+            "perception", ScriptedPerception.from_bunches(scenario.vineyard.layout())
         )
 
     trajectory = builder.AddNamedSystem(
@@ -252,13 +252,13 @@ def build_harvest_diagram(
     )
 
     harvest = scenario.harvest
-    if not harvest.head_position and scenario.vineyard.bunches:
+    if not harvest.head_position and scenario.vineyard.layout():
         # Look at the middle of the row's bunches from the home pose.
         plant_context = robot_plant.CreateDefaultContext()
         robot_plant.SetPositions(
             plant_context, robot_instance, _robot_positions(robot_plant, robot_instance, home)
         )
-        middle = np.mean([b.peduncle_top for b in scenario.vineyard.bunches], axis=0)
+        middle = np.mean([b.peduncle_top for b in scenario.vineyard.layout()], axis=0)
         head = aim_head_camera(robot_plant, plant_context, robot_instance, middle)
         harvest = dataclasses.replace(harvest, head_position=[float(v) for v in head])
     fsm = builder.AddNamedSystem(
@@ -279,7 +279,7 @@ def build_harvest_diagram(
     builder.Connect(fsm.GetOutputPort("mode"), ctrl.GetInputPort("mode"))
 
     operator = builder.AddNamedSystem("human_operator", HumanOperator(OperatorConfig()))
-    truth = builder.AddNamedSystem("true_peduncle", TruePeduncle(scenario.vineyard.bunches))
+    truth = builder.AddNamedSystem("true_peduncle", TruePeduncle(scenario.vineyard.layout()))
     builder.Connect(fsm.GetOutputPort("bunch"), truth.GetInputPort("bunch"))
     builder.Connect(fsm.GetOutputPort("help_request"), operator.GetInputPort("help_request"))
     speaker = builder.AddNamedSystem("speaker", Speaker())

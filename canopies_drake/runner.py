@@ -364,17 +364,16 @@ def _lab_summary(scenario, robot, context, arrays, h) -> dict:
             )
         )
     elif kind == "posture":
+        # At rest: just before the first push, then 70 % of the way from each release to the
+        # next push (or the end of the run).
         side = pushes[0].side if pushes else "right"
-        rests = [pushes[0].t_start - 0.1] + [
-            (p.t_end + (pushes[k + 1].t_start if k + 1 < len(pushes) else scenario.duration)) / 2
-            + 0.4
-            * ((pushes[k + 1].t_start if k + 1 < len(pushes) else scenario.duration) - p.t_end)
-            / 2
-            for k, p in enumerate(pushes)
-        ]
+        starts = [p.t_start for p in scenario.lab.pushes[1:]] + [scenario.duration]
+        rests = [pushes[0].t_start - 0.1] if pushes else []
+        for push, following in zip(pushes, starts, strict=False):
+            rests.append(push.t_end + 0.7 * (min(following, scenario.duration) - push.t_end))
         q = arrays["joint_position_measured"][:, 3:]
         p = arrays[f"pose_measured_{side}"][:, :3]
-        first = _at(arrays, rests[0])
+        first = _at(arrays, rests[0]) if rests else 0
         drift = [float(np.max(np.abs(q[_at(arrays, t)] - q[first]))) for t in rests[1:]]
         back = [float(np.linalg.norm(p[_at(arrays, t)] - p[first])) for t in rests[1:]]
         figures.update(

@@ -348,9 +348,47 @@ class BunchConfig:
 
 
 @dataclass
+class RandomBunches:
+    """Seeded random bunches along the cane, added after the listed ones: ``count`` bunches
+    with the peduncle top at a uniform x in ``x_range`` (W, m), ``depth_range`` [m] below the
+    cane, a uniform mass in ``mass_range`` [kg], hidden behind a leaf with probability
+    ``occluded_probability``, and at least ``min_spacing`` [m] (along x) from every other
+    bunch. ``seed`` also jitters the canopy's leaves. The same seed gives the same row."""
+
+    count: int = 0
+    seed: int = 0
+    x_range: list[float] = field(default_factory=lambda: [0.0, 0.6])
+    depth_range: list[float] = field(default_factory=lambda: [0.08, 0.14])
+    mass_range: list[float] = field(default_factory=lambda: [0.2, 0.45])
+    occluded_probability: float = 0.0
+    min_spacing: float = 0.2
+
+    def validate(self) -> None:
+        if self.count < 0:
+            raise ValueError(f"count: expected a number of bunches >= 0, got {self.count}")
+        for key in ("x_range", "depth_range", "mass_range"):
+            lo_hi = getattr(self, key)
+            if len(lo_hi) != 2 or not lo_hi[0] <= lo_hi[1]:
+                raise ValueError(f"{key}: expected [low, high] with low <= high, got {lo_hi}")
+        if not self.depth_range[0] > 0:
+            raise ValueError(
+                f"depth_range: expected depths > 0 m below the cane, got {self.depth_range}"
+            )
+        if not (0.05 <= self.mass_range[0] and self.mass_range[1] <= 2.0):
+            raise ValueError(f"mass_range: expected masses in 0.05..2 kg, got {self.mass_range}")
+        if not 0 <= self.occluded_probability <= 1:
+            raise ValueError(
+                f"occluded_probability: expected 0..1, got {self.occluded_probability}"
+            )
+        if not self.min_spacing >= 0:
+            raise ValueError(f"min_spacing: expected >= 0 m, got {self.min_spacing}")
+
+
+@dataclass
 class VineyardConfig:
     """A pergola row along W's x axis: posts at ``post_y``, the fruiting cane at
-    (``cane_y``, ``cane_height``), a leaf canopy above it, and the bunches."""
+    (``cane_y``, ``cane_height``), a leaf canopy above it, and the bunches: the listed
+    ``bunches`` and the seeded ``random_bunches`` (:meth:`layout` gives them all)."""
 
     post_xs: list[float] = field(default_factory=lambda: [-1.5, 1.5])
     post_y: float = 1.1
@@ -358,9 +396,45 @@ class VineyardConfig:
     cane_y: float = 0.8
     cane_height: float = 1.8
     bunches: list[BunchConfig] = field(default_factory=list)
+    random_bunches: RandomBunches = field(default_factory=RandomBunches)
+
+    def layout(self) -> list[BunchConfig]:
+        """Every bunch of the row: the listed ones, then ``random_bunches`` (named
+        ``random_0``, ``random_1``, ...), drawn from its seed, so the same config gives the
+        same row. Raises ValueError when they cannot be spaced as asked."""
+        spec = self.random_bunches
+        bunches = list(self.bunches)
+        if spec.count == 0:
+            return bunches
+        rng = np.random.default_rng(spec.seed)
+        listed = [b.peduncle_top[0] for b in bunches]
+        for _ in range(1000):  # draw whole rows until one is spaced as asked
+            xs = rng.uniform(*spec.x_range, size=spec.count)
+            every = np.concatenate((listed, xs))
+            gaps = np.abs(every[:, None] - every[None, :])
+            np.fill_diagonal(gaps, np.inf)
+            if len(every) < 2 or gaps.min() >= spec.min_spacing:
+                break
+        else:
+            raise ValueError(
+                f"random_bunches: cannot place {spec.count} bunches {spec.min_spacing} m "
+                f"apart in x_range {spec.x_range} beside the listed ones; widen x_range, "
+                "lower min_spacing or count"
+            )
+        for i, x in enumerate(sorted(float(x) for x in xs)):
+            depth = float(rng.uniform(*spec.depth_range))
+            bunches.append(
+                BunchConfig(
+                    name=f"random_{i}",
+                    peduncle_top=[x, self.cane_y, self.cane_height - depth],
+                    mass=round(float(rng.uniform(*spec.mass_range)), 3),
+                    occluded=bool(rng.uniform() < spec.occluded_probability),
+                )
+            )
+        return bunches
 
     def validate(self) -> None:
-        names = [b.name for b in self.bunches]
+        names = [b.name for b in self.layout()]
         if len(set(names)) != len(names):
             raise ValueError(f"bunches: names must be unique, got {names}")
         for b in self.bunches:

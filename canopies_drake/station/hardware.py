@@ -543,6 +543,6 @@ def make_station(
     plant = MultibodyPlant(0.0)
     (instance,) = make_parser(plant).AddModels(url=robot.model_url)
     plant.Finalize()
-    interface_options.setdefault("bunch_status_size", 2 * len(scenario.vineyard.bunches))
+    interface_options.setdefault("bunch_status_size", 2 * len(scenario.vineyard.layout()))
     interface_options.setdefault("robot_state_size", plant.num_multibody_states(instance))
     return make_hardware_interface(lcm_url, lcm=lcm, **interface_options)

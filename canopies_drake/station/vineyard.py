@@ -143,7 +143,7 @@ def trellis_sdf(config: VineyardConfig) -> str:
             False,
         )
     )
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(config.random_bunches.seed)
     for i, x in enumerate(np.arange(x0 + 0.15, x1, 0.3)):
         y = config.cane_y + rng.uniform(-0.15, 0.15)
         links.append(
@@ -155,7 +155,7 @@ def trellis_sdf(config: VineyardConfig) -> str:
                 False,
             )
         )
-    for b in config.bunches:
+    for b in config.layout():
         # The shoot the peduncle grows from, down from the cane (visual only).
         x, y, z = b.peduncle_top
         length = config.cane_height - z
@@ -190,7 +190,7 @@ def add_vineyard(plant: MultibodyPlant, config: VineyardConfig) -> list[BunchHan
     parser = Parser(plant)
     parser.AddModelsFromString(trellis_sdf(config), "sdf")
     handles = []
-    for bunch in config.bunches:
+    for bunch in config.layout():
         (instance,) = parser.AddModelsFromString(bunch_sdf(bunch), "sdf")
         body = plant.GetBodyByName("peduncle", instance)
         plant.SetDefaultFloatingBaseBodyPose(body, RigidTransform(np.asarray(bunch.peduncle_top)))

@@ -1,9 +1,12 @@
 """The vineyard: bunch masses and heights, and leaves that hide the occluded peduncles."""
 
+import re
+
 import numpy as np
 import pytest
 from pydrake.multibody.plant import MultibodyPlant
 
+from canopies_drake.config import ConfigError
 from canopies_drake.scenarios import load_scenario
 from canopies_drake.station.sim_station import make_parser
 from canopies_drake.station.vineyard import (
@@ -69,3 +72,51 @@ def test_a_leaf_hides_only_the_occluded_peduncle_from_the_robot(scene):
         p_WG = np.asarray(handle.config.peduncle_top) + P_PG
         hidden = _segment_hits_box(eye, p_WG, center, half)
         assert hidden == handle.config.occluded, handle.config.name
+
+
+RANDOM_ROW = [
+    "vineyard.random_bunches.count=3",
+    "vineyard.random_bunches.seed=7",
+    "vineyard.random_bunches.occluded_probability=0.5",
+    "vineyard.random_bunches.x_range=[-0.8, 1.4]",
+]
+
+
+def test_a_seeded_random_row_is_reproducible_spaced_and_in_range():
+    base = load_scenario("home_pose")
+    row = load_scenario("home_pose", RANDOM_ROW).vineyard
+    again = load_scenario("home_pose", RANDOM_ROW).vineyard
+    other = load_scenario("home_pose", RANDOM_ROW + ["vineyard.random_bunches.seed=8"]).vineyard
+    bunches = row.layout()
+    assert bunches == again.layout() and bunches != other.layout()
+    assert bunches[:3] == base.vineyard.bunches  # the listed bunches come first, unchanged
+    spec = row.random_bunches
+    added = bunches[3:]
+    assert [b.name for b in added] == ["random_0", "random_1", "random_2"]
+    xs = [b.peduncle_top[0] for b in bunches]
+    assert min(abs(a - b) for i, a in enumerate(xs) for b in xs[i + 1 :]) >= spec.min_spacing
+    for b in added:
+        x, y, z = b.peduncle_top
+        assert spec.x_range[0] <= x <= spec.x_range[1] and y == row.cane_y
+        assert spec.depth_range[0] <= row.cane_height - z <= spec.depth_range[1]
+        assert spec.mass_range[0] <= b.mass <= spec.mass_range[1]
+    plant = MultibodyPlant(0.002)
+    handles = add_vineyard(plant, row)
+    assert [h.config.name for h in handles] == [b.name for b in bunches]
+    assert plant.HasModelInstanceNamed("vineyard")
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("vineyard.random_bunches.count=9", "vineyard.random_bunches: cannot place 9 bunches"),
+        ("vineyard.random_bunches.x_range=[0.5, 0.1]", "vineyard.random_bunches.x_range"),
+        ("vineyard.random_bunches.mass_range=[0.01, 0.3]", "vineyard.random_bunches.mass_range"),
+        ("vineyard.random_bunches.count=-1", "vineyard.random_bunches.count"),
+        ("vineyard.random_bunches.cuont=2", "vineyard.random_bunches.cuont: unknown key"),
+    ],
+)
+def test_a_bad_random_row_is_one_clear_error(override, message):
+    with pytest.raises(ConfigError, match=re.escape(message)) as error:
+        load_scenario("home_pose", [override])
+    assert "home_pose.yaml" in str(error.value)

@@ -1,0 +1,64 @@
+"""Every scenario runs, and the harvest experiments of Section 6.2 hold their claims."""
+
+import pytest
+
+from canopies_drake.config import CONFIGS_DIR
+from canopies_drake.runner import simulate
+from canopies_drake.scenarios import load_scenario
+
+SCENARIOS = sorted(p.stem for p in (CONFIGS_DIR / "scenarios").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_every_scenario_runs_a_short_version_safely(name):
+    run = simulate(load_scenario(name, ["duration=1.0"]))
+    summary = run.summary
+    assert run.interruption is None and summary["interrupted"] is None
+    assert summary["simulated_time_s"] == pytest.approx(1.0)
+    assert isinstance(summary["verdict"]["pass"], bool)
+    if summary["experiment"] != "hold":
+        assert summary["verdict"]["safety_respected"], summary["min_cbf_margin_m"]
+        assert summary["largest_limit_excess"] < 1e-3
+    assert len(run.arrays["t"]) == 101  # logged every 10 ms from 0 to 1 s
+
+
+@pytest.mark.slow
+def test_autonomous_harvest_puts_the_bunch_in_the_box_without_help():
+    run = simulate(load_scenario("autonomous_harvest"))
+    verdict = run.summary["verdict"]
+    assert verdict["pass"], verdict
+    assert verdict["bunches_in_box"] == 1 and "help_then_guided_then_autonomous" not in verdict
+    kinds = [e["kind"] for e in run.events]
+    assert "help_request" not in kinds
+    assert kinds.index("grasp") < kinds.index("cut") < kinds.index("release")
+
+
+@pytest.mark.slow
+def test_semi_autonomous_harvest_asks_is_guided_waits_3_s_then_cuts_on_its_own():
+    run = simulate(load_scenario("semi_autonomous_harvest"))
+    verdict = run.summary["verdict"]
+    assert verdict["pass"], verdict
+    assert verdict["bunches_in_box"] == 1
+    events = [(e["kind"], e["phase"]) for e in run.events]
+    order = [
+        ("help_request", "ask_human"),
+        ("transition", "guided"),
+        ("guided_end", "close_gripper"),
+        ("grasp", "cut"),
+        ("cut", "pre_release"),
+        ("release", "home"),
+    ]
+    positions = [events.index(e) for e in order]
+    assert positions == sorted(positions), events
+    (guided_end,) = [e for e in run.events if e["kind"] == "guided_end"]
+    assert guided_end["no_contact_s"] >= 3.0  # the 3 s without contact before the return
+    assert run.summary["no_contact_before_return_s"] >= 3.0
+
+
+@pytest.mark.slow
+def test_a_random_row_is_harvested_bunch_by_bunch():
+    run = simulate(load_scenario("random_row_harvest"))
+    verdict = run.summary["verdict"]
+    assert verdict["pass"], (verdict, run.summary["min_cbf_margin_m"])
+    assert verdict["bunches_in_box"] == 3
+    assert sum(e["kind"] == "release" for e in run.events) == 3
