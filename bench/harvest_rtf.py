@@ -1,12 +1,14 @@
-"""Benchmark: real-time factor of the whole semi-autonomous harvest.
+"""Benchmark: real-time factor of the whole semi-autonomous harvest (target: >= 3x).
 
-Scenario ``home_pose`` with scripted perception and only ``bunch_1`` (occluded): the head and
-wrist cameras miss its peduncle, the FSM asks for help, the simulated operator guides the tool,
-and the robot grasps, cuts, releases the bunch over the box and goes home; the run ends in
-phase DONE after ~33 s of simulated time (capped at ``--cap`` s). The simulator advances in
-0.1 s steps, as the integration test does.
+Scenario ``semi_autonomous_harvest`` as configured (rendered head and wrist cameras):
+the cameras miss the occluded peduncle, the FSM asks for help, the simulated operator guides
+the tool, and the robot grasps, cuts, releases the bunch over the box and goes home; the run
+ends in phase DONE after ~40 s of simulated time (capped at ``--cap`` s). ``--scripted``
+replaces the rendered perception with the scripted table (the cost of the rest). The simulator
+advances in 0.1 s steps, as the integration tests do.
 
-Prints simulated time, wall time, the real-time factor and the run's events (help request,
+Prints simulated time, wall time (and the process's CPU time: on a shared machine a wall time
+above it means other jobs took the cores), the real-time factor and the run's events (help request,
 guided end, grasp, cut, release, ...), so a change of behaviour shows; then, in a second run
 under cProfile (``--no-profile`` skips it), where the wall time goes, per project module (the
 systems' callbacks) and Drake's C++ (plant step, framework), each Python built-in or library
@@ -14,7 +16,7 @@ call charged to the project module that made it. cProfile slows Python code down
 shares overstate the Python systems somewhat. Last, one JSON line
 ``{"sim_s": .., "wall_s": .., "rtf": ..}`` of the plain run.
 
-    .venv/bin/python bench/harvest_rtf.py [--cap 60] [--no-profile] [--top 25]
+    .venv/bin/python bench/harvest_rtf.py [--scripted] [--cap 90] [--no-profile] [--top 25]
 """
 
 from __future__ import annotations
@@ -36,29 +38,33 @@ from canopies_drake.systems.harvest_fsm import Phase
 _KEY_EVENTS = ("help_request", "guided_end", "grasp", "cut", "release")
 
 
-def build():
-    scenario = load_scenario("home_pose")
-    scenario.perception = "scripted"
-    scenario.vineyard.bunches = [b for b in scenario.vineyard.bunches if b.name == "bunch_1"]
+#: The issue's real-time factor target for this run.
+TARGET_RTF = 3.0
+
+
+def build(scripted: bool):
+    scenario = load_scenario("semi_autonomous_harvest")
+    if scripted:
+        scenario.perception = "scripted"
     return build_harvest_diagram(scenario)
 
 
 def run(h, cap: float):
-    """Advances to DONE (or ``cap``); returns (sim s, wall s, final phase, events)."""
+    """Advances to DONE (or ``cap``); returns (sim s, wall s, CPU s, final phase, events)."""
     simulator = Simulator(h.diagram)
     context = simulator.get_mutable_context()
     fsm = h.systems["harvest_fsm"]
     fsm_context = fsm.GetMyContextFromRoot(context)
     phase_port = fsm.GetOutputPort("fsm_phase")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     simulator.Initialize()
     phase = Phase(int(phase_port.Eval(fsm_context)[0]))
     while phase != Phase.DONE and context.get_time() < cap - 1e-9:
         simulator.AdvanceTo(min(cap, context.get_time() + 0.1))
         phase = Phase(int(phase_port.Eval(fsm_context)[0]))
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     events = fsm.GetOutputPort("events").Eval(fsm_context)
-    return context.get_time(), wall, phase, events
+    return context.get_time(), wall, cpu, phase, events
 
 
 def _module(func) -> str | None:
@@ -110,17 +116,22 @@ def breakdown(stats: pstats.Stats) -> dict[str, float]:
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--cap", type=float, default=60.0, help="simulated seconds at most")
+    parser.add_argument("--cap", type=float, default=90.0, help="simulated seconds at most")
+    parser.add_argument("--scripted", action="store_true", help="scripted perception")
     parser.add_argument("--no-profile", action="store_true", help="skip the cProfile run")
     parser.add_argument("--top", type=int, default=25, help="functions listed by self time")
     args = parser.parse_args()
 
     t0 = time.perf_counter()
-    h = build()
+    h = build(args.scripted)
     print(f"build: {time.perf_counter() - t0:.2f} s (not counted)")
-    sim_s, wall_s, phase, events = run(h, args.cap)
+    sim_s, wall_s, cpu_s, phase, events = run(h, args.cap)
     rtf = sim_s / wall_s
-    print(f"simulated {sim_s:.2f} s in {wall_s:.2f} s wall: real-time factor {rtf:.2f}")
+    print(
+        f"simulated {sim_s:.2f} s in {wall_s:.2f} s wall ({cpu_s:.2f} s CPU): "
+        f"real-time factor {rtf:.2f} (target {TARGET_RTF:.1f}: "
+        f"{'met' if rtf >= TARGET_RTF else 'not met'})"
+    )
     print(f"final phase: {phase.name}")
     print("events:")
     for e in events:
@@ -129,10 +140,10 @@ def main():
     print("phases: " + " > ".join(f"{e.phase}@{e.time:.2f}" for e in events))
 
     if not args.no_profile:
-        h = build()
+        h = build(args.scripted)
         profiler = cProfile.Profile()
         profiler.enable()
-        p_sim, p_wall, _, _ = run(h, args.cap)
+        p_sim, p_wall, _, _, _ = run(h, args.cap)
         profiler.disable()
         stats = pstats.Stats(profiler)
         seconds = breakdown(stats)

@@ -42,9 +42,15 @@ def runs_dir(tmp_path_factory):
     for scenario, name, duration in (
         ("semi_autonomous_harvest", "semi", 6.0),  # help is asked at ~4.5 s
         ("autonomous_harvest", "auto", 3.0),
+        ("safety_validation", "safety", 2.0),
+        ("hand_guiding_validation", "hand", 5.0),  # through the free-space push
+        ("posture_without", "without", 6.0),  # through the first push and release
+        ("posture_with", "with", 6.0),
     ):
         argv = ["run", scenario, "--out", str(out), "--name", name, "--no-recording"]
-        argv += ["--set", "perception=scripted", "--set", f"duration={duration}"]
+        argv += ["--set", f"duration={duration}"]
+        if scenario.endswith("harvest"):
+            argv += ["--set", "perception=scripted"]
         assert main(argv) == 0
     return out
 
@@ -54,7 +60,10 @@ def runs_dir(tmp_path_factory):
     [
         ("autonomous_harvest", "CANOPIES_RUN", ["auto"]),
         ("semi_autonomous_harvest", "CANOPIES_RUN", ["semi"]),
-        ("compare_runs", "CANOPIES_RUNS", ["auto", "semi"]),
+        ("safety_validation", "CANOPIES_RUN", ["safety"]),
+        ("hand_guiding_validation", "CANOPIES_RUN", ["hand"]),
+        ("posture_validation", "CANOPIES_RUNS", ["without", "with"]),
+        ("compare_runs", "CANOPIES_RUNS", ["auto", "semi", "safety"]),
     ],
 )
 def test_notebook_executes_and_draws_figures(runs_dir, monkeypatch, name, variable, folders):
