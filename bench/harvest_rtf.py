@@ -16,7 +16,8 @@ call charged to the project module that made it. cProfile slows Python code down
 shares overstate the Python systems somewhat. Last, one JSON line
 ``{"sim_s": .., "wall_s": .., "rtf": ..}`` of the plain run.
 
-    .venv/bin/python bench/harvest_rtf.py [--scripted] [--cap 90] [--no-profile] [--top 25]
+    .venv/bin/python bench/harvest_rtf.py [--scripted] [--set key=value ...] [--cap 90]
+                                          [--no-profile] [--top 25]
 """
 
 from __future__ import annotations
@@ -42,8 +43,8 @@ _KEY_EVENTS = ("help_request", "guided_end", "grasp", "cut", "release")
 TARGET_RTF = 3.0
 
 
-def build(scripted: bool):
-    scenario = load_scenario("semi_autonomous_harvest")
+def build(scripted: bool, overrides: list[str]):
+    scenario = load_scenario("semi_autonomous_harvest", overrides)
     if scripted:
         scenario.perception = "scripted"
     return build_harvest_diagram(scenario)
@@ -118,12 +119,20 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--cap", type=float, default=90.0, help="simulated seconds at most")
     parser.add_argument("--scripted", action="store_true", help="scripted perception")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario field, as canopies-drake run --set",
+    )
     parser.add_argument("--no-profile", action="store_true", help="skip the cProfile run")
     parser.add_argument("--top", type=int, default=25, help="functions listed by self time")
     args = parser.parse_args()
 
     t0 = time.perf_counter()
-    h = build(args.scripted)
+    h = build(args.scripted, args.overrides)
     print(f"build: {time.perf_counter() - t0:.2f} s (not counted)")
     sim_s, wall_s, cpu_s, phase, events = run(h, args.cap)
     rtf = sim_s / wall_s
@@ -140,7 +149,7 @@ def main():
     print("phases: " + " > ".join(f"{e.phase}@{e.time:.2f}" for e in events))
 
     if not args.no_profile:
-        h = build(args.scripted)
+        h = build(args.scripted, args.overrides)
         profiler = cProfile.Profile()
         profiler.enable()
         p_sim, p_wall, _, _, _ = run(h, args.cap)

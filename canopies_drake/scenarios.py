@@ -307,7 +307,7 @@ class StationConfig:
     """The simulated station: plant time step [s], contact approximation (SAP family), servos,
     F/T sensors, and the natural frequency [rad/s] of the bunches' vine and gripper springs."""
 
-    time_step: float = 0.002
+    time_step: float = 0.005
     contact_approximation: str = "lagged"
     servo: ServoGains = field(default_factory=ServoGains)
     wrist_ft: WristFTConfig = field(default_factory=WristFTConfig)

@@ -11,8 +11,9 @@ Both springs act at the bunch's centre of mass, so translation and rotation deco
 gains follow from a chosen natural frequency: k = m ω², c = 2 ζ m ω (and I ω², 2 ζ I ω for the
 rotation, with the smallest central moment I). The forces are computed from the state at the
 start of each plant step (explicit), so ω h must stay well below 1 (h the step): the default
-ω = 60 rad/s gives ω h = 0.12 at h = 2 ms and a gravity sag g/ω² ≈ 3 mm. The spring–damper
-wrenches run at every plant step, so they are numba kernels on the plant state.
+ω = 60 rad/s gives ω h = 0.3 at the default h = 5 ms (the largest step the configuration check
+allows) and a gravity sag g/ω² ≈ 3 mm. The spring–damper wrenches run at every plant step, so
+they are numba kernels on the plant state.
 
 The human operator's hand pushes on each tool through ``wrench_external_W_{side}``:
 [f; τ] in W (N, N·m), applied at T.

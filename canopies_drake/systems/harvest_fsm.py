@@ -187,29 +187,43 @@ class HarvestFSM(LeafSystem):
         self._state = self.DeclareAbstractState(AbstractValue.Make(_State()))
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+        # Every output but the head command is a function of the state alone: declared so,
+        # the servos and filters that read them at every plant step reuse one value per update.
+        state = {self.abstract_state_ticket(self._state)}
         for i, s in enumerate(SIDES):
             self.DeclareAbstractOutputPort(
                 f"goal_{s}",
                 lambda: AbstractValue.Make(TrajectoryRequest()),
                 lambda c, out, i=i: out.set_value(self._get(c).goals[i] or TrajectoryRequest()),
+                state,
             )
             self.DeclareVectorOutputPort(
-                f"tool_command_{s}", 2, lambda c, out, i=i: out.SetFromVector(self._get(c).tools[i])
+                f"tool_command_{s}",
+                2,
+                lambda c, out, i=i: out.SetFromVector(self._get(c).tools[i]),
+                state,
             )
             self.DeclareVectorOutputPort(
                 f"payload_mass_added_{s}",
                 4,
                 lambda c, out, i=i: out.SetFromVector(self._get(c).payloads[i]),
+                state,
             )
         self.DeclareVectorOutputPort(
-            "mode", 2, lambda c, out: out.SetFromVector(self._get(c).modes)
+            "mode", 2, lambda c, out: out.SetFromVector(self._get(c).modes), state
         )
         self._head = np.array(config.head_position or [0.0, 0.0], float)
-        self.DeclareVectorOutputPort("head_position_command", 2, self._calc_head)
+        self.DeclareVectorOutputPort(
+            "head_position_command",
+            2,
+            self._calc_head,
+            {self.abstract_state_ticket(self._state), self.input_port_ticket(self._q.get_index())},
+        )
         self.DeclareAbstractOutputPort(
             "perception_request",
             lambda: AbstractValue.Make(PerceptionRequest(1, "head")),
             self._calc_request,
+            state,
         )
         self.DeclareVectorOutputPort(
             "help_request",
@@ -217,6 +231,7 @@ class HarvestFSM(LeafSystem):
             lambda c, out: out.SetFromVector(
                 [float(self._get(c).help), float(SIDES.index(self._get(c).side))]
             ),
+            state,
         )
         self.DeclareVectorOutputPort(
             "fsm_phase",
@@ -224,16 +239,19 @@ class HarvestFSM(LeafSystem):
             lambda c, out: out.SetFromVector(
                 [float(self._get(c).phase), float(SIDES.index(self._get(c).side))]
             ),
+            state,
         )
         self.DeclareAbstractOutputPort(
             "bunch",
             lambda: AbstractValue.Make(""),
             lambda c, out: out.set_value(self._get(c).bunch),
+            state,
         )
         self.DeclareAbstractOutputPort(
             "events",
             lambda: AbstractValue.Make(()),
             lambda c, out: out.set_value(self._get(c).events),
+            state,
         )
 
     # -- helpers --------------------------------------------------------------------------
