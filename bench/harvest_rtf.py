@@ -31,6 +31,7 @@ from collections import defaultdict
 
 from pydrake.systems.analysis import Simulator
 
+from canopies_drake.cli import add_overrides_argument
 from canopies_drake.diagram import build_harvest_diagram
 from canopies_drake.scenarios import load_scenario
 from canopies_drake.systems.harvest_fsm import Phase
@@ -119,14 +120,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--cap", type=float, default=90.0, help="simulated seconds at most")
     parser.add_argument("--scripted", action="store_true", help="scripted perception")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario field, as canopies-drake run --set",
-    )
+    add_overrides_argument(parser)
     parser.add_argument("--no-profile", action="store_true", help="skip the cProfile run")
     parser.add_argument("--top", type=int, default=25, help="functions listed by self time")
     args = parser.parse_args()

@@ -27,7 +27,8 @@ from canopies_drake.scenarios import load_scenario
 EXIT_INTERRUPTED = 130
 
 
-def _add_overrides(parser: argparse.ArgumentParser) -> None:
+def add_overrides_argument(parser: argparse.ArgumentParser) -> None:
+    """Adds ``--set KEY=VALUE`` (repeatable, into ``overrides``), as every command here has."""
     parser.add_argument(
         "--set",
         dest="overrides",
@@ -45,7 +46,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", help="scenario name (configs/scenarios/NAME.yaml) or YAML path")
     run.add_argument("--out", default="runs", help="parent directory of the run folder")
     run.add_argument("--name", default=None, help="run folder name (default: a timestamp)")
-    _add_overrides(run)
+    add_overrides_argument(run)
     run.add_argument(
         "--meshcat",
         action="store_true",
@@ -66,7 +67,7 @@ def _parser() -> argparse.ArgumentParser:
     diagram.add_argument(
         "--depth", type=int, default=1, help="subsystem depth to expand (1: the layers)"
     )
-    _add_overrides(diagram)
+    add_overrides_argument(diagram)
     return parser
 
 

@@ -37,6 +37,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.lcm import LcmPublisherSystem, LcmSubscriberSystem
 from pydrake.systems.primitives import Multiplexer
 
+from canopies_drake.cli import add_overrides_argument
 from canopies_drake.config import ConfigError
 from canopies_drake.joint_order import NUM_COMMANDED, SIDES
 from canopies_drake.scenarios import RobotConfig, Scenario, load_scenario, resolve
@@ -153,14 +154,7 @@ def _parser() -> argparse.ArgumentParser:
         prog="python -m canopies_drake.station.lcm_bridge", description=__doc__.split("\n")[0]
     )
     parser.add_argument("--scenario", default="home_pose", help="scenario name or YAML path")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario field (YAML value)",
-    )
+    add_overrides_argument(parser)
     parser.add_argument("--lcm-url", default=DEFAULT_LCM_URL)
     parser.add_argument("--realtime", type=float, default=1.0, help="target real-time rate")
     parser.add_argument("--duration", type=float, default=math.inf, help="simulated seconds")
