@@ -188,6 +188,7 @@ def build_harvest_diagram(
     cameras are the robot's, so perception must be ``scripted`` (the partners' detector would
     replace it) and there is no Meshcat scene to draw."""
     robot, controller = resolve(scenario)
+    bunches = scenario.vineyard.layout()  # the listed and the seeded random ones
     builder = DiagramBuilder()
     robot_plant = RobotKinematics(robot).plant  # the robot alone: payload, head aim
     robot_instance = robot_plant.GetModelInstanceByName("canopies_robot")
@@ -198,7 +199,7 @@ def build_harvest_diagram(
                 f"(got {scenario.perception!r})"
             )
         station = None
-        interface_options.setdefault("bunch_status_size", 2 * len(scenario.vineyard.layout()))
+        interface_options.setdefault("bunch_status_size", 2 * len(bunches))
         S = builder.AddNamedSystem(
             "station",
             make_hardware_interface(
@@ -217,9 +218,7 @@ def build_harvest_diagram(
     if scenario.perception == "rendered":
         perception, _ = add_perception(builder, station, PerceptionConfig())
     else:
-        perception = builder.AddNamedSystem(
-            "perception", ScriptedPerception.from_bunches(scenario.vineyard.layout())
-        )
+        perception = builder.AddNamedSystem("perception", ScriptedPerception.from_bunches(bunches))
 
     trajectory = builder.AddNamedSystem(
         "trajectory_generator", TrajectoryGenerator(period=controller.period)
@@ -252,13 +251,13 @@ def build_harvest_diagram(
     )
 
     harvest = scenario.harvest
-    if not harvest.head_position and scenario.vineyard.layout():
+    if not harvest.head_position and bunches:
         # Look at the middle of the row's bunches from the home pose.
         plant_context = robot_plant.CreateDefaultContext()
         robot_plant.SetPositions(
             plant_context, robot_instance, _robot_positions(robot_plant, robot_instance, home)
         )
-        middle = np.mean([b.peduncle_top for b in scenario.vineyard.layout()], axis=0)
+        middle = np.mean([b.peduncle_top for b in bunches], axis=0)
         head = aim_head_camera(robot_plant, plant_context, robot_instance, middle)
         harvest = dataclasses.replace(harvest, head_position=[float(v) for v in head])
     fsm = builder.AddNamedSystem(
@@ -279,7 +278,7 @@ def build_harvest_diagram(
     builder.Connect(fsm.GetOutputPort("mode"), ctrl.GetInputPort("mode"))
 
     operator = builder.AddNamedSystem("human_operator", HumanOperator(OperatorConfig()))
-    truth = builder.AddNamedSystem("true_peduncle", TruePeduncle(scenario.vineyard.layout()))
+    truth = builder.AddNamedSystem("true_peduncle", TruePeduncle(bunches))
     builder.Connect(fsm.GetOutputPort("bunch"), truth.GetInputPort("bunch"))
     builder.Connect(fsm.GetOutputPort("help_request"), operator.GetInputPort("help_request"))
     speaker = builder.AddNamedSystem("speaker", Speaker())

@@ -408,19 +408,24 @@ class Admittance(Task):
         # (K_m / T + K_d) and K_m / T per side, reused every tick.
         self._D = {s: m / self.period + d for s, (m, d, _) in self.gains.items()}
         self._Km_T = {s: m / self.period for s, (m, _, _) in self.gains.items()}
-        # Damped least squares on the guided sides only (module docstring).
+        # Damped least squares on the guided sides only (module docstring). Exact rows keep
+        # the scalar weight 1; a weight vector is read-only, so the solver checks it once.
         lam = self.singularity_damping
-        self._weight = np.concatenate(
-            [
-                np.full(
-                    6,
-                    1.0
-                    if lam == 0.0 or self.tracking[s]
-                    else DEFAULT_DAMPING / (2.0 * lam**2 * self._D[s][0] ** 2),
-                )
-                for s in self.sides
-            ]
-        )
+        damped = [s for s in self.sides if lam > 0.0 and not self.tracking[s]]
+        self._weight = 1.0
+        if damped:
+            self._weight = np.concatenate(
+                [
+                    np.full(
+                        6,
+                        DEFAULT_DAMPING / (2.0 * lam**2 * self._D[s][0] ** 2)
+                        if s in damped
+                        else 1.0,
+                    )
+                    for s in self.sides
+                ]
+            )
+            self._weight.setflags(write=False)
 
     def rows(self, state, inputs):
         n = len(self.sides)
