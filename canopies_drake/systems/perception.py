@@ -48,12 +48,18 @@ from pydrake.geometry import (
     ColorRenderCamera,
     DepthRange,
     DepthRenderCamera,
+    FrameId,
+    FramePoseVector,
+    GeometryFrame,
+    GeometryInstance,
     MakeRenderEngineVtk,
     RenderCameraCore,
     RenderEngineVtkParams,
+    Role,
+    SceneGraph,
 )
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageLabel16I, RgbdSensor
 
 from canopies_drake.station.vineyard import BERRY_RADII, P_PG, PEDUNCLE_LENGTH
@@ -68,6 +74,7 @@ __all__ = [
     "Perception",
     "PerceptionConfig",
     "PerceptionRequest",
+    "RenderScene",
     "ScriptedBunch",
     "ScriptedPerception",
     "add_cameras",
@@ -263,26 +270,30 @@ def camera_info(config: CameraConfig) -> CameraInfo:
 def add_cameras(
     builder: DiagramBuilder, station, config: PerceptionConfig | None = None
 ) -> dict[str, RgbdSensor]:
-    """Adds a VTK renderer to ``station.scene_graph`` and an RgbdSensor per camera to ``builder``.
+    """Adds a render-only SceneGraph with a VTK renderer and an RgbdSensor per camera to
+    ``builder``.
 
     ``station`` (a :class:`canopies_drake.station.sim_station.Station`) must already be in
-    ``builder``; call this before creating any context. Each sensor B is welded to its optical
-    frame's body at the frame's fixed pose (so X_WB = X_WC) and reads the station's
-    ``query_object``. Returns {camera: sensor}, named ``camera_{camera}`` in the builder.
+    ``builder``. The renderer lives in its own SceneGraph (:class:`RenderScene`), not in the
+    station's: a SceneGraph moves every renderer's geometry to the new poses at each pose update,
+    which in the station happens at every plant step for contact, while the cameras render only
+    on request. Each sensor B is welded to its optical frame's body at the frame's fixed pose
+    (so X_WB = X_WC). Returns {camera: sensor}, named ``camera_{camera}`` in the builder.
     """
     config = config or PerceptionConfig()
     config.validate()
     if station.diagram not in builder.GetSystems():
         raise ValueError("add_cameras: add station.diagram to the builder first")
-    scene_graph, plant = station.scene_graph, station.plant
-    # SceneGraph accepts a renderer after its diagram is built; contexts made later contain it
-    # and it picks up every geometry already registered with the perception role.
-    if not scene_graph.HasRenderer(config.renderer_name):
-        scene_graph.AddRenderer(config.renderer_name, MakeRenderEngineVtk(RenderEngineVtkParams()))
+    plant = station.plant
+    camera_frames = {n: plant.GetFrameByName(CAMERA_FRAMES[n], station.robot) for n in CAMERAS}
+    scene = builder.AddNamedSystem(
+        "render_scene",
+        RenderScene(station, config.renderer_name, [f.body() for f in camera_frames.values()]),
+    )
+    builder.Connect(station.diagram.GetOutputPort("body_poses"), scene.GetInputPort("body_poses"))
     sensors = {}
-    for name in CAMERAS:
+    for name, frame in camera_frames.items():
         cam = config.camera(name)
-        frame = plant.GetFrameByName(CAMERA_FRAMES[name], station.robot)
         core = RenderCameraCore(
             config.renderer_name,
             camera_info(cam),
@@ -292,17 +303,98 @@ def add_cameras(
         sensor = builder.AddNamedSystem(
             f"camera_{name}",
             RgbdSensor(
-                plant.GetBodyFrameIdOrThrow(frame.body().index()),
+                scene.frame_id(frame.body()),
                 frame.GetFixedPoseInBodyFrame(),
                 ColorRenderCamera(core, False),
                 DepthRenderCamera(core, DepthRange(cam.depth_min, cam.depth_max)),
             ),
         )
-        builder.Connect(
-            station.diagram.GetOutputPort("query_object"), sensor.query_object_input_port()
-        )
+        builder.Connect(scene.GetOutputPort("query_object"), sensor.query_object_input_port())
         sensors[name] = sensor
     return sensors
+
+
+class RenderScene(Diagram):
+    """A render-only copy of the station's perception geometry, posed from its plant.
+
+    .. code-block:: yaml
+
+        name: render_scene
+        input_ports:
+        - body_poses      # the station plant's X_WB per BodyIndex
+        output_ports:
+        - query_object    # of a SceneGraph that holds the renderer ``renderer_name``
+
+    Every geometry with the perception role in the station's SceneGraph is registered again,
+    same shape, pose in its body frame and perception properties (so the same render labels),
+    on one frame per body (anchored ones anchored), and a frame for each body of ``bodies``
+    too (the cameras'). The frames' poses X_WB come from ``body_poses``, and they and the
+    renderer's geometry are updated only when something evaluates ``query_object``: when a
+    camera renders.
+    """
+
+    def __init__(self, station, renderer_name: str, bodies=()):
+        super().__init__()
+        plant, inspector = station.plant, station.scene_graph.model_inspector()
+        builder = DiagramBuilder()
+        scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
+        scene_graph.AddRenderer(renderer_name, MakeRenderEngineVtk(RenderEngineVtkParams()))
+        source = scene_graph.RegisterSource("render_scene")
+        world = inspector.world_frame_id()
+        self._frames = {}
+
+        def frame_of(body) -> FrameId:
+            if body.index() not in self._frames:
+                frame = GeometryFrame(f"{body.scoped_name()}")
+                self._frames[body.index()] = scene_graph.RegisterFrame(source, frame)
+            return self._frames[body.index()]
+
+        for geometry in inspector.GetAllGeometryIds(Role.kPerception):
+            instance = GeometryInstance(
+                inspector.GetPoseInFrame(geometry),
+                inspector.GetShape(geometry),
+                inspector.GetName(geometry),
+            )
+            instance.set_perception_properties(inspector.GetPerceptionProperties(geometry))
+            frame = inspector.GetFrameId(geometry)
+            if frame == world:
+                scene_graph.RegisterAnchoredGeometry(source, instance)
+            else:
+                scene_graph.RegisterGeometry(
+                    source, frame_of(plant.GetBodyFromFrameId(frame)), instance
+                )
+        for body in bodies:
+            frame_of(body)
+        poses = builder.AddNamedSystem("frame_poses", _FramePoses(dict(self._frames)))
+        builder.Connect(poses.get_output_port(), scene_graph.get_source_pose_port(source))
+        builder.ExportInput(poses.get_input_port(), "body_poses")
+        builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
+        builder.BuildInto(self)
+
+    def frame_id(self, body) -> FrameId:
+        """The render scene's frame of the station plant's ``body`` (X_WF = X_WB)."""
+        return self._frames[body.index()]
+
+
+class _FramePoses(LeafSystem):
+    """body_poses (X_WB per BodyIndex) → the FramePoseVector of the frames {BodyIndex: FrameId}."""
+
+    def __init__(self, frames: dict):
+        super().__init__()
+        self._frames = list(frames.items())
+        self._body_poses = self.DeclareAbstractInputPort(
+            "body_poses", AbstractValue.Make([RigidTransform()])
+        )
+        self.DeclareAbstractOutputPort(
+            "geometry_pose", lambda: AbstractValue.Make(FramePoseVector()), self._calc
+        )
+
+    def _calc(self, context, output):
+        X_WB = self._body_poses.Eval(context)
+        poses = output.get_mutable_value()
+        poses.clear()
+        for body, frame in self._frames:
+            poses.set_value(frame, X_WB[body])
 
 
 def connect_cameras(builder: DiagramBuilder, sensors: dict[str, RgbdSensor], perception) -> None:

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from pydrake.common.value import AbstractValue
 from pydrake.common.yaml import yaml_load_typed
+from pydrake.geometry import Role
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
@@ -334,3 +335,36 @@ def test_detection_is_immutable():
         d.p_W_bunch[0] = 1.0
     with pytest.raises(AttributeError):
         d.confidence = 1.0
+
+
+def test_renderer_lives_in_its_own_scene_graph(rig):
+    # The station's SceneGraph updates its geometry poses at every plant step (contact); a
+    # renderer there would move every visual each step. The cameras' SceneGraph copies the
+    # perception geometry, labels included, and is posed only when a camera renders.
+    station_graph = rig.station.scene_graph
+    assert station_graph.RendererCount() == 0
+    scene = rig.diagram.GetSubsystemByName("render_scene")
+    render_graph = scene.GetSubsystemByName("scene_graph")
+    assert render_graph.HasRenderer(CONFIG.renderer_name)
+    source, copy = station_graph.model_inspector(), render_graph.model_inspector()
+    perception = Role.kPerception
+
+    def by_key(inspector):
+        # Names are unique within a frame and each body has its own label: together, unique.
+        keys = {}
+        for g in inspector.GetAllGeometryIds(perception):
+            label = inspector.GetPerceptionProperties(g).GetProperty("label", "id")
+            keys[(int(label), inspector.GetName(g))] = g
+        return keys
+
+    source_keys, copy_keys = by_key(source), by_key(copy)
+    assert len(source_keys) == len(source.GetAllGeometryIds(perception)) > 20
+    assert sorted(copy_keys) == sorted(source_keys)
+    # Each copy sits where the station's geometry does, at the rig's current state.
+    query = scene.GetOutputPort("query_object").Eval(scene.GetMyContextFromRoot(rig.context))
+    station_query = rig.station.diagram.GetOutputPort("query_object").Eval(
+        rig.station.diagram.GetMyContextFromRoot(rig.context)
+    )
+    for key, g in copy_keys.items():
+        X_copy = query.GetPoseInWorld(g)
+        assert X_copy.IsNearlyEqualTo(station_query.GetPoseInWorld(source_keys[key]), 1e-12)
