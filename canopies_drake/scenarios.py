@@ -307,7 +307,7 @@ class StationConfig:
     """The simulated station: plant time step [s], contact approximation (SAP family), servos,
     F/T sensors, and the natural frequency [rad/s] of the bunches' vine and gripper springs."""
 
-    time_step: float = 0.005
+    time_step: float = 0.01
     contact_approximation: str = "lagged"
     servo: ServoGains = field(default_factory=ServoGains)
     wrist_ft: WristFTConfig = field(default_factory=WristFTConfig)
@@ -323,10 +323,11 @@ class StationConfig:
                 f"contact_approximation: expected one of {allowed} (SAP family), "
                 f"got {self.contact_approximation!r}"
             )
-        if not 0 < self.attachment_frequency * self.time_step <= 0.3:
+        if not 0 < self.attachment_frequency * self.time_step <= 1.0:
             raise ValueError(
-                "attachment_frequency: expected 0 < frequency [rad/s] x time_step <= 0.3 "
-                f"(explicit springs), got {self.attachment_frequency} x {self.time_step}"
+                "attachment_frequency: expected 0 < frequency [rad/s] x time_step <= 1 "
+                f"(a spring period of at least 2π steps), got {self.attachment_frequency} x "
+                f"{self.time_step}"
             )
 
 

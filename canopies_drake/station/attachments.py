@@ -9,11 +9,17 @@ sign at the same point, so the wrist F/T sensor feels the bunch (its weight, at 
 
 Both springs act at the bunch's centre of mass, so translation and rotation decouple and the
 gains follow from a chosen natural frequency: k = m ω², c = 2 ζ m ω (and I ω², 2 ζ I ω for the
-rotation, with the smallest central moment I). The forces are computed from the state at the
-start of each plant step (explicit), so ω h must stay well below 1 (h the step): the default
-ω = 60 rad/s gives ω h = 0.3 at the default h = 5 ms (the largest step the configuration check
-allows) and a gravity sag g/ω² ≈ 3 mm. The spring–damper wrenches run at every plant step, so
-they are numba kernels on the plant state.
+rotation, with the smallest central moment I). The plant applies the wrench over its whole step
+h, so the wrench is the spring–damper's at the end of the step (backward Euler, the "stable PD"
+of Tan, Liu and Turk, 2011), linearised about the bunch alone: with e the error, ė its rate and
+a the bunch's other acceleration (gravity for the translation, none for the rotation),
+
+    ė⁺ = (ė + h a − h ω² e) / (1 + 2 ζ ω h + ω² h²),     F = −k e − (k h + c) ė⁺,
+
+which is the explicit −k e − c ė at h → 0, keeps the static sag g/ω² (≈ 3 mm at the default
+ω = 60 rad/s), and is stable at any ω h, where an explicit spring needs ω h well below 1. The
+configuration still keeps ω h <= 1, so that a spring period spans at least 2π steps. The
+wrenches run at every plant step, so they are numba kernels on the plant state.
 
 The human operator's hand pushes on each tool through ``wrench_external_W_{side}``:
 [f; τ] in W (N, N·m), applied at T.
@@ -72,6 +78,7 @@ class BunchAttachments(LeafSystem):
         *,
         natural_frequency: float,
         capture_radius: float,
+        time_step: float,
         damping_ratio: float = 0.7,
     ):
         super().__init__()
@@ -87,12 +94,17 @@ class BunchAttachments(LeafSystem):
         self._anchors = [np.asarray(b.config.peduncle_top, float) for b in bunches]
         props = [bunch_mass_properties(b.config) for b in bunches]
         self._p_PC = [p for p, _ in props]
-        w, z = natural_frequency, damping_ratio
+        w, z, h = natural_frequency, damping_ratio, time_step
         # Per bunch: (k, c) of the translation, (k, c) of the rotation.
         self._gains = [
             (b.config.mass * w * w, 2 * z * b.config.mass * w, i * w * w, 2 * z * i * w)
             for b, (_, i) in zip(bunches, props, strict=True)
         ]
+        # [h, ω², 1 / (1 + 2 ζ ω h + ω² h²), gravity (3)] of the end-of-step rates.
+        self._step = np.array(
+            [h, w * w, 1.0 / (1.0 + 2 * z * w * h + w * w * h * h)]
+            + list(plant.gravity_field().gravity_vector())
+        )
         self._tools, self._R_BT, self._p_BT = {}, {}, {}
         for side in SIDES:
             tcp = plant.GetFrameByName(f"{side}_tcp", robot_instance)
@@ -208,7 +220,13 @@ class BunchAttachments(LeafSystem):
                 applied = self._vine_applied[k]
                 applied.F_Bq_W = SpatialForce(
                     _vine_wrench(
-                        x, self._iq[k], self._iv[k], self._p_PC[k], self._anchors[k], self._gains[k]
+                        x,
+                        self._iq[k],
+                        self._iv[k],
+                        self._p_PC[k],
+                        self._anchors[k],
+                        self._gains[k],
+                        self._step,
                     )
                 )
                 forces.append(applied)
@@ -229,6 +247,7 @@ class BunchAttachments(LeafSystem):
                     self._R_BT[side],
                     self._p_BT[side],
                     self._gains[k],
+                    self._step,
                 )
                 on_bunch, on_tool = self._grasp_applied[k], self._tool_applied[side][k]
                 on_bunch.F_Bq_W = SpatialForce(F)
@@ -308,21 +327,36 @@ def _bunch_kinematics(x, iq, iv, p_PC):
 
 
 @numba.njit(cache=True)
-def _vine_wrench(x, iq, iv, p_PC, p_WP_anchor, gains):
+def _spring_damper(e, e_dot, k, c, step, gravity: bool) -> np.ndarray:
+    """−k e − (k h + c) ė⁺: the spring–damper force (or torque) at the end of the step, with
+    ė⁺ the end-of-step rate of the module docstring; ``step`` = [h, ω², 1 / (1 + 2 ζ ω h +
+    ω² h²), g_W], and the gravity acceleration counts only if ``gravity``."""
+    h, omega2, inv_d = step[0], step[1], step[2]
+    out = np.empty(3)
+    for i in range(3):
+        a = step[3 + i] if gravity else 0.0
+        rate = (e_dot[i] + h * (a - omega2 * e[i])) * inv_d
+        out[i] = -k * e[i] - (k * h + c) * rate
+    return out
+
+
+@numba.njit(cache=True)
+def _vine_wrench(x, iq, iv, p_PC, p_WP_anchor, gains, step):
     """[τ; f] in W at C of the vine spring–damper holding the bunch upright at its anchor."""
     kp, kd, kr, cr = gains
     R_WP, p_WC, w_WP, v_WC = _bunch_kinematics(x, iq, iv, p_PC)
     F = np.empty(6)
-    F[:3] = -kr * _rotation_vector(R_WP) - cr * w_WP
-    F[3:] = -kp * (p_WC - (p_WP_anchor + p_PC)) - kd * v_WC
+    F[:3] = _spring_damper(_rotation_vector(R_WP), w_WP, kr, cr, step, False)
+    F[3:] = _spring_damper(p_WC - (p_WP_anchor + p_PC), v_WC, kp, kd, step, True)
     return F
 
 
 @numba.njit(cache=True)
-def _grasp_wrench(x, iq, iv, p_PC, quat_TP, R_WB, p_WB, w_WB, v_WB, R_BT, p_BT, gains):
+def _grasp_wrench(x, iq, iv, p_PC, quat_TP, R_WB, p_WB, w_WB, v_WB, R_BT, p_BT, gains, step):
     """[τ; f] in W at C on the bunch of the grasp spring–damper, and C in the tool body B
     (where the opposite wrench acts on the tool). The desired pose of P puts G on the TCP T
-    with R_TP as at the grasp (``quat_TP``)."""
+    with R_TP as at the grasp (``quat_TP``); the tool's own motion over the step is taken as
+    uniform (the bunch is light against the arm)."""
     kp, kd, kr, cr = gains
     R_WP, p_WC, w_WP, v_WC = _bunch_kinematics(x, iq, iv, p_PC)
     R_WT = _mm(R_WB, R_BT)
@@ -331,8 +365,9 @@ def _grasp_wrench(x, iq, iv, p_PC, quat_TP, R_WB, p_WB, w_WB, v_WB, R_BT, p_BT, 
     p_WC_des = p_WT + _mv(R_WP_des, p_PC - P_PG)
     v_W_des = v_WB + _cross(w_WB, p_WC_des - p_WB)
     F = np.empty(6)
-    F[:3] = -kr * _rotation_vector(_mm(R_WP, R_WP_des.T)) - cr * (w_WP - w_WB)
-    F[3:] = -kp * (p_WC - p_WC_des) - kd * (v_WC - v_W_des)
+    rotation = _rotation_vector(_mm(R_WP, R_WP_des.T))
+    F[:3] = _spring_damper(rotation, w_WP - w_WB, kr, cr, step, False)
+    F[3:] = _spring_damper(p_WC - p_WC_des, v_WC - v_W_des, kp, kd, step, True)
     return F, _mv(R_WB.T, p_WC - p_WB)
 
 

@@ -170,6 +170,7 @@ def make_simulated_station(scenario: Scenario, robot: RobotConfig) -> Station:
             bunches,
             natural_frequency=scenario.station.attachment_frequency,
             capture_radius=scenario.station.grasp_capture_radius,
+            time_step=scenario.station.time_step,
         ),
     )
     builder.Connect(plant.get_state_output_port(), attachments.GetInputPort("plant_state"))

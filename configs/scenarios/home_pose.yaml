@@ -4,7 +4,7 @@ controller_config: controller.yaml
 duration: 2.0
 initial_base_pose: [0.0, 0.0, 0.0]
 station:
-  time_step: 0.005
+  time_step: 0.01
   contact_approximation: lagged
   wrist_ft:
     bias: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]

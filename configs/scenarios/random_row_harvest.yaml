@@ -7,7 +7,7 @@ duration: 150.0
 perception: rendered
 hierarchy: figure11_admittance_posture
 station:
-  time_step: 0.005
+  time_step: 0.01
   wrist_ft: {force_noise_std: 0.05, torque_noise_std: 0.005, seed: 1}
 vineyard:
   post_xs: [-1.2, 1.8]

@@ -52,6 +52,10 @@ def scenario():
     return s
 
 
+#: The bridge's plant step: a command reaches the robot at the next one.
+STEP = scenario().station.time_step
+
+
 def vector_ports(system) -> dict[tuple[str, str], int]:
     ports = {}
     for kind, count, get in (
@@ -322,8 +326,8 @@ def test_closed_loop_over_memq_matches_the_station():
     assert q_lcm[-1, JOINT_Q] - q_lcm[0, JOINT_Q] > 0.9 * OMEGA * 1.0
     # A command is applied within one bridge step; the logged state is at most one publish
     # period old when polled, and the log samples it one controller step later.
-    assert 0 <= lag <= 2 * PERIOD + 0.002
-    assert error <= OMEGA * (2 * PERIOD + 0.002)
+    assert 0 <= lag <= 2 * PERIOD + STEP
+    assert error <= OMEGA * (2 * PERIOD + STEP)
     assert residual < 1e-3
 
 
@@ -542,13 +546,13 @@ def test_two_processes_over_udp_match_the_station():
     )
 
     # The controller's clock: the interface's output logged every PERIOD. A command reaches the
-    # robot within one bridge step (2 ms); the state message is up to one publish period old
+    # robot within one bridge step (STEP); the state message is up to one publish period old
     # when it arrives, waits up to one controller step to be polled and is logged one step
-    # later: 2 + 10 + 10 + 10 ms. Jitter: how far the state's arrival strayed from the robot's
+    # later: STEP + 10 + 10 + 10 ms. Jitter: how far the state's arrival strayed from the robot's
     # clock (the bridge falling behind real time, or either process being late to poll).
     offsets = np.array([w - m.timestamp * 1e-6 for w, m in messages])
     jitter = np.ptp(offsets)
-    path = 0.002 + 3 * PERIOD
+    path = STEP + 3 * PERIOD
     n = len(run.times)
     error = np.abs(run.q - reference[1][::5][:n]).max(axis=0)
     lag, residual = fit_shift(run.times, run.q, reference, np.arange(0.0, 0.2, 0.0005), 0.05)

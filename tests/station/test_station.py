@@ -10,6 +10,7 @@ from pydrake.systems.analysis import Simulator
 
 from canopies_drake.joint_order import ARM_JOINTS, COMMANDED_VELOCITIES, MEASURED_JOINTS
 from canopies_drake.scenarios import BunchConfig, load_robot_config, load_scenario
+from canopies_drake.station.attachments import _spring_damper
 from canopies_drake.station.sim_station import home_positions, make_parser, make_simulated_station
 from canopies_drake.station.vineyard import P_PG
 
@@ -210,3 +211,45 @@ def test_bunch_is_held_on_the_vine_cut_carried_weighed_and_dropped_into_the_box(
 
 def test_command_vector_names_are_the_commanded_layout():
     assert COMMANDED_VELOCITIES[0:2] == ("base_v", "base_omega")
+
+
+def _spring_run(omega, h, implicit, e0=0.02, zeta=0.7, seconds=2.0):
+    """A 0.25 kg mass on the attachments' spring–damper under gravity, stepped as the discrete
+    plant steps it (v⁺ = v + h (F/m + g), x⁺ = x + h v⁺); returns the error e = x − anchor."""
+    m = 0.25
+    k, c = m * omega**2, 2 * zeta * m * omega
+    g = np.array([0.0, 0.0, -G])
+    step = np.array([h if implicit else 0.0, omega**2, 1.0, *g])
+    if implicit:
+        step[2] = 1.0 / (1.0 + 2 * zeta * omega * h + (omega * h) ** 2)
+    e, v = np.array([e0, 0.0, 0.0]), np.zeros(3)
+    errors = []
+    for _ in range(round(seconds / h)):
+        F = _spring_damper(e, v, k, c, step, True)
+        v = v + h * (F / m + g)
+        e = e + h * v
+        errors.append(e.copy())
+    return np.array(errors), (k, c, m, g)
+
+
+def test_attachment_springs_are_backward_euler_and_stable_at_large_steps():
+    omega, h = 60.0, 0.01
+    e, (k, c, m, g) = _spring_run(omega, h, implicit=True)
+    # The force is the end-of-step one: it equals −k e⁺ − c v⁺ of the step it produced.
+    e0, v0 = np.array([0.02, 0.0, 0.0]), np.zeros(3)
+    step = np.array([h, omega**2, 1.0 / (1.0 + 2 * 0.7 * omega * h + (omega * h) ** 2), *g])
+    F = _spring_damper(e0, v0, k, c, step, True)
+    v1 = v0 + h * (F / m + g)
+    np.testing.assert_allclose(F, -k * (e0 + h * v1) - c * v1, atol=1e-12)
+    # It settles at the static sag g/ω² and decays without overshooting the 2 cm start.
+    np.testing.assert_allclose(e[-1], g / omega**2, atol=1e-6)
+    assert np.abs(e[:, 0]).max() <= 0.02
+    # Stable far beyond the explicit spring's limit; the explicit one diverges there.
+    stiff, _ = _spring_run(300.0, h, implicit=True)
+    np.testing.assert_allclose(stiff[-1], g / 300.0**2, atol=1e-6)
+    explicit, _ = _spring_run(300.0, h, implicit=False, seconds=0.5)
+    assert np.abs(explicit[-1]).max() > 1.0
+    # At small steps the two agree (the explicit spring–damper is the h → 0 limit).
+    fine_implicit, _ = _spring_run(omega, 1e-4, implicit=True, seconds=0.2)
+    fine_explicit, _ = _spring_run(omega, 1e-4, implicit=False, seconds=0.2)
+    np.testing.assert_allclose(fine_implicit, fine_explicit, atol=1e-4)
