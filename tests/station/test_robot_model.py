@@ -62,7 +62,7 @@ def test_every_commanded_joint_and_tool_joint_is_actuated(plant):
     for side in SIDES:
         expected |= {f"{side}_gripper_finger_a", f"{side}_gripper_finger_b", f"{side}_cutter"}
     assert actuated == expected
-    # Geared joints carry reflected rotor inertia (it keeps the stiff servos stable at 2 ms);
+    # Geared joints carry reflected rotor inertia (it keeps the stiff servos well conditioned);
     # the base joints are driven through the heavy chassis itself.
     for i in plant.GetJointActuatorIndices():
         actuator = plant.get_joint_actuator(i)
