@@ -270,11 +270,18 @@ def _safety_figures(robot, context, arrays, h) -> dict:
     }
 
 
+def help_sequence_ok(kinds: list[str]) -> bool:
+    """Whether every help request in the event ``kinds`` is followed by the end of its guided
+    phase before any cut or release (bunches harvested autonomously before it do not count)."""
+    order = [k for k in kinds if k in ("help_request", "guided_end", "cut", "release")]
+    requests = [i for i, k in enumerate(order) if k == "help_request"]
+    return bool(requests) and all(order[i + 1 : i + 2] == ["guided_end"] for i in requests)
+
+
 def _harvest_summary(scenario, robot, station, context, arrays, events, h) -> dict:
     figures = _safety_figures(robot, context, arrays, h)
     kinds = [e["kind"] for e in events]
     in_box = [_bunch_in_box(station, context, i) for i in range(len(station.bunches))]
-    help_order = [k for k in kinds if k in ("help_request", "guided_end", "cut", "release")]
     verdict = {
         "bunches_in_box": int(sum(in_box)),
         "all_bunches_in_box": bool(all(in_box)) if in_box else False,
@@ -282,10 +289,7 @@ def _harvest_summary(scenario, robot, station, context, arrays, events, h) -> di
         "finished": bool(events and events[-1]["phase"] == "done"),
     }
     if "help_request" in kinds:
-        verdict["help_then_guided_then_autonomous"] = help_order[:2] == [
-            "help_request",
-            "guided_end",
-        ]
+        verdict["help_then_guided_then_autonomous"] = help_sequence_ok(kinds)
     verdict["pass"] = all(v for k, v in verdict.items() if k != "bunches_in_box")
     times = {}
     for e in events:
