@@ -220,7 +220,9 @@ class ControllerConfig:
     Gains φ are in 1/s: a CBF row reads ``dh/dt >= -φ h``. ``posture_gain`` is K_jc for the
     torso and arm joints (16 entries, in command order after the base).
     ``singularity_damping`` (not in the paper) is λ of the damped least squares of hand-guided
-    tools, in m/s of tool velocity per unit joint rate (:mod:`canopies_drake.hqp.tasks`; 0: exact).
+    tools, in m/s of tool velocity per unit joint rate (:mod:`canopies_drake.hqp.tasks`; 0: exact),
+    and the largest λ of a tracking tool whose arm Jacobian's smallest singular value is below
+    ``singularity_threshold`` (0: tracking tools always exact).
     ``base_heading_gain`` (not in the paper) [1/s] turns the base back to its parked heading at
     the posture level (:class:`canopies_drake.hqp.tasks.Posture`; 0: only kept still).
     """
@@ -238,12 +240,18 @@ class ControllerConfig:
     posture_gain: list[float] = field(default_factory=lambda: [2.0, 0.5] + [10.0] * 14)
     base_heading_gain: float = 0.5
     singularity_damping: float = 0.01
+    singularity_threshold: float = 0.02
 
     def validate(self) -> None:
         if not self.singularity_damping >= 0:
             raise ValueError(
                 "singularity_damping: expected λ >= 0 [m/s per rad/s], "
                 f"got {self.singularity_damping}"
+            )
+        if not self.singularity_threshold >= 0:
+            raise ValueError(
+                "singularity_threshold: expected a smallest singular value >= 0, "
+                f"got {self.singularity_threshold}"
             )
         if not self.period > 0:
             raise ValueError(f"period: expected a positive time in seconds, got {self.period}")

@@ -19,6 +19,9 @@ posture_gain: [2.0, 0.5, 10, 10, 10, 10, 10, 10, 10, 10, 10, 10, 10, 10, 10, 10]
 # Not in the paper: λ of the hand-guided tools' damped least squares near singularities
 # (m/s of tool velocity per rad/s; 0 keeps the rows exact). See canopies_drake/hqp/tasks.py.
 singularity_damping: 0.01
+# Not in the paper: a tracking tool is damped too (up to the λ above) while the smallest singular
+# value of its arm's Jacobian is below this (0 keeps tracking tools exact).
+singularity_threshold: 0.02
 # Not in the paper: the posture level turns the base back to its parked heading (1/s; 0 only
 # keeps it still), so the next bunch starts from the parked pose. See Posture in hqp/tasks.py.
 base_heading_gain: 0.5

@@ -219,6 +219,7 @@ def build_hierarchy(
                         {s: diag for s in spec.sides},
                         controller.period,
                         singularity_damping=controller.singularity_damping,
+                        singularity_threshold=controller.singularity_threshold,
                     )
                 )
             else:

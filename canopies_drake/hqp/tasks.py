@@ -36,8 +36,14 @@ Conventions, derived from each task's stated intent (the paper's printed signs d
   damped least squares |J q̇ − b/D|² + λ² |q̇|² in the translational rows (λ D_t/D_r in the
   rotational ones), which leaves a relative error λ²/σ² along a direction of J whose singular
   value σ is well above λ, and bounds the rates along one below it. λ = 0 keeps exact rows.
-  A side that tracks its reference keeps the paper's exact rows (Eqs. 23–29): its stiffness
-  holds the tool near a reachable reference, away from those singularities.
+  A side that tracks its reference keeps the paper's exact rows (Eqs. 23–29), except close to
+  a singularity of its arm: its stiffness holds the tool near a reachable reference, but while
+  the other tool is guided the body moves under it, and holding the tool still in W can take
+  the arm through a wrist singularity (joint 6 at 0), where exact rows spin joints 5 and 7 at
+  their limits. So a tracked side is damped with the variable λ √(1 − (σ/ε)²) while σ, the
+  smallest singular value of its arm's 6 x 7 Jacobian (rows [v; ω], the seven arm columns),
+  is below ε (``singularity_threshold``), the singularity-robust damping of Chiaverini (1997);
+  above ε, and with ε = 0, its rows stay exact.
 * Joint limits (Eqs. 12–15) merge into one box row per joint:
   max(q̇_min, −φ (q − q_min)) <= q̇ <= min(q̇_max, φ (q_max − q)); when a joint is so far past
   a limit that the CBF asks for more than the velocity limit, both bounds become that limit
@@ -54,7 +60,7 @@ import numba
 import numpy as np
 
 from canopies_drake.hqp.solver import DEFAULT_DAMPING
-from canopies_drake.joint_order import NUM_COMMANDED, SIDES
+from canopies_drake.joint_order import NUM_COMMANDED, SIDES, arm_slice
 from canopies_drake.kinematics import KinematicState
 
 #: Measured-layout index of each commanded velocity's joint (base v has none: −1).
@@ -367,20 +373,32 @@ class Admittance(Task):
     of each side. :meth:`set_mode` switches one side between tracking its reference
     (autonomous) and hand-guiding (guided: K_p = 0, no reference, Section 5.2), the operational
     task switch of the high-level layer; :class:`HandGuiding` starts with every side guided.
-    ``singularity_damping`` is λ of the damped least squares on the guided sides (module
-    docstring; 0: exact rows).
+    ``singularity_damping`` is λ of the damped least squares on the guided sides, and the
+    largest λ of the tracked sides near a singularity of their arm, below the smallest singular
+    value ``singularity_threshold`` of the arm's Jacobian (module docstring; 0: exact rows).
     """
 
     name = "admittance"
     track_reference = True
 
-    def __init__(self, sides, gains, period: float, frames=None, singularity_damping=0.0):
+    def __init__(
+        self,
+        sides,
+        gains,
+        period: float,
+        frames=None,
+        singularity_damping=0.0,
+        singularity_threshold=0.0,
+    ):
         self.sides = tuple(sides)
-        if not singularity_damping >= 0:
-            raise ValueError(
-                f"admittance: singularity_damping must be >= 0, got {singularity_damping}"
-            )
+        for key, value in (
+            ("singularity_damping", singularity_damping),
+            ("singularity_threshold", singularity_threshold),
+        ):
+            if not value >= 0:
+                raise ValueError(f"admittance: {key} must be >= 0, got {value}")
         self.singularity_damping = float(singularity_damping)
+        self.singularity_threshold = float(singularity_threshold)
         for s in self.sides:
             if s not in SIDES:
                 raise ValueError(f"admittance: unknown side {s!r}, expected one of {SIDES}")
@@ -408,24 +426,45 @@ class Admittance(Task):
         # (K_m / T + K_d) and K_m / T per side, reused every tick.
         self._D = {s: m / self.period + d for s, (m, d, _) in self.gains.items()}
         self._Km_T = {s: m / self.period for s, (m, _, _) in self.gains.items()}
-        # Damped least squares on the guided sides only (module docstring). Exact rows keep
-        # the scalar weight 1; a weight vector is read-only, so the solver checks it once.
+        # Damped least squares on the guided sides (module docstring). Exact rows keep the
+        # scalar weight 1; a weight vector is read-only, so the solver checks it once.
         lam = self.singularity_damping
         damped = [s for s in self.sides if lam > 0.0 and not self.tracking[s]]
         self._weight = 1.0
         if damped:
             self._weight = np.concatenate(
                 [
-                    np.full(
-                        6,
-                        DEFAULT_DAMPING / (2.0 * lam**2 * self._D[s][0] ** 2)
-                        if s in damped
-                        else 1.0,
-                    )
+                    np.full(6, self._damped_weight(s, lam) if s in damped else 1.0)
                     for s in self.sides
                 ]
             )
             self._weight.setflags(write=False)
+        self._watched = [
+            (k, s, arm_slice(s))
+            for k, s in enumerate(self.sides)
+            if self.tracking[s] and lam > 0.0 and self.singularity_threshold > 0.0
+        ]
+
+    def _damped_weight(self, side: str, lam: float) -> float:
+        """The slack weight of damped least squares with λ = ``lam`` on ``side``'s rows, at most
+        the exact rows' 1 (module docstring)."""
+        return min(1.0, DEFAULT_DAMPING / (2.0 * lam**2 * self._D[side][0] ** 2))
+
+    def _weights(self, state):
+        """This tick's row weights: the fixed ones, with any tracked side whose arm is within
+        ``singularity_threshold`` of a singularity damped by its variable λ."""
+        weight = self._weight
+        eps, lam = self.singularity_threshold, self.singularity_damping
+        for k, side, arm in self._watched:
+            J = state.frames[self.frames[side]].J_W[:, arm]
+            sigma = np.linalg.svd(J, compute_uv=False)[-1]
+            if sigma < eps:
+                if not isinstance(weight, np.ndarray) or not weight.flags.writeable:
+                    weight = np.broadcast_to(weight, (6 * len(self.sides),)).copy()
+                weight[6 * k : 6 * k + 6] = self._damped_weight(
+                    side, lam * math.sqrt(1.0 - (sigma / eps) ** 2)
+                )
+        return weight
 
     def rows(self, state, inputs):
         n = len(self.sides)
@@ -461,7 +500,7 @@ class Admittance(Task):
                 A[6 * k : 6 * k + 6],
                 b[6 * k : 6 * k + 6],
             )
-        return Rows(A, b, b, weight=self._weight)
+        return Rows(A, b, b, weight=self._weights(state))
 
 
 _IDENTITY_QUATERNION = np.array([1.0, 0.0, 0.0, 0.0])

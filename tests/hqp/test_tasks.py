@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from canopies_drake.hqp.hierarchy import build_hierarchy, load_hierarchy_config
+from canopies_drake.hqp.solver import DEFAULT_DAMPING, HierarchicalQP, Level
 from canopies_drake.hqp.tasks import (
     Admittance,
     EndEffectorReference,
@@ -14,6 +15,7 @@ from canopies_drake.hqp.tasks import (
     orientation_error,
     rotation_to_quaternion,
 )
+from canopies_drake.joint_order import MEASURED_JOINTS, arm_slice
 from canopies_drake.kinematics import RobotKinematics
 from canopies_drake.kinematics import integrate_command as advance
 from canopies_drake.scenarios import ObstacleConfig, load_controller_config, load_robot_config
@@ -207,3 +209,55 @@ def test_posture_turns_the_base_back_to_its_parked_heading():
     # The short way round: 3.0 - (-3.0) wraps to 6.0 - 2 pi = -0.283 rad.
     assert rows.lower[1] == pytest.approx(0.5 * (6.0 - 2 * np.pi))
     assert rows.upper[1] == rows.lower[1] and rows.lower[0] == 0.0
+
+
+def test_a_tracked_arm_is_damped_only_near_a_singularity(robot, kin):
+    """The right arm stretched toward its elbow singularity (joint 4 → 0), its reference 1 cm
+    off, only its arm free: exact rows ask for rates growing as 1/σ, the variable damping keeps
+    them bounded; away from the singularity the rows stay exact (module docstring)."""
+    controller = load_controller_config()
+    elbow = MEASURED_JOINTS.index("right_arm_4")
+    held = np.setdiff1d(np.arange(18), np.arange(18)[arm_slice("right")])
+
+    def solve(threshold, q):
+        controller.singularity_threshold = threshold
+        task = build_hierarchy(
+            load_hierarchy_config("figure10_admittance"),
+            robot,
+            controller,
+            kin.point_names,
+            home_positions(robot)[3:],
+        ).task("admittance")
+        s = kin.compute(q)
+        refs = {
+            side: EndEffectorReference(F.p_W.copy(), rotation_to_quaternion(F.R_W))
+            for side, F in ((side, s.frames[f"{side}_tcp"]) for side in ("left", "right"))
+        }
+        refs["right"].p = refs["right"].p + [0.0, -0.01, -0.01]
+        rows = task.rows(s, TaskInputs(references=refs))
+        levels = [
+            Level.box(18, 0.0, 0.0, "held", index=held),
+            Level.equality(rows.A, rows.lower, "admittance", slack_weight=rows.weight),
+        ]
+        sigma = np.linalg.svd(s.frames["right_tcp"].J_W[:, arm_slice("right")])[1][-1]
+        return HierarchicalQP(18).solve(levels).qdot, rows.weight, sigma
+
+    q = home_positions(robot)
+    for bend in (-1.6, -0.3):  # home, and bent enough: σ above the threshold
+        q[elbow] = bend
+        damped, weight, sigma = solve(0.02, q)
+        exact, _, _ = solve(0.0, q)
+        assert sigma > 0.02 and weight == 1.0
+        np.testing.assert_allclose(damped, exact, atol=1e-12)
+    D = controller.autonomous.mass[0] / controller.period + controller.autonomous.damping[0]
+    lam = controller.singularity_damping
+    for bend in (-0.02, -0.005):
+        q[elbow] = bend
+        damped, weight, sigma = solve(0.02, q)
+        exact, _, _ = solve(0.0, q)
+        assert sigma < 0.003
+        assert np.abs(exact).max() > 1.0  # ~ 1 cm / σ per tick
+        assert np.abs(damped).max() < 0.05
+        np.testing.assert_array_equal(weight[:6], 1.0)  # the left arm is far from singular
+        lam_here = lam * np.sqrt(1 - (sigma / 0.02) ** 2)
+        np.testing.assert_allclose(weight[6:], DEFAULT_DAMPING / (2 * lam_here**2 * D**2))

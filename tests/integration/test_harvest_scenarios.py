@@ -56,8 +56,12 @@ def test_semi_autonomous_harvest_asks_is_guided_waits_3_s_then_cuts_on_its_own()
 
 
 @pytest.mark.slow
-def test_a_random_row_is_harvested_bunch_by_bunch():
-    run = simulate(load_scenario("random_row_harvest"))
+@pytest.mark.parametrize("seed", [1, 3])
+def test_a_random_row_is_harvested_bunch_by_bunch(seed):
+    # Seed 1: three visible bunches. Seed 3: the second needs help (the wrist camera misses
+    # its peduncle) and, while it is guided, the parked right arm is carried to its elbow
+    # singularity, where exact tracking rows thrashed the whole robot (hqp.tasks).
+    run = simulate(load_scenario("random_row_harvest", [f"vineyard.random_bunches.seed={seed}"]))
     verdict = run.summary["verdict"]
     assert verdict["pass"], (verdict, run.summary["min_cbf_margin_m"])
     assert verdict["bunches_in_box"] == 3
