@@ -9,7 +9,7 @@ import numpy as np
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from canopies_drake.joint_order import SIDES
 from canopies_drake.trajectory import MotionLimits, PoseTrajectory, TrajectoryRequest
@@ -112,19 +112,30 @@ class TrajectoryGenerator(LeafSystem):
             self._goal[side] = self.DeclareAbstractInputPort(
                 f"goal_{side}", AbstractValue.Make(TrajectoryRequest())
             )
+        # Per side, the trajectory at the context's time, evaluated once for all its ports.
+        self._reference = {}
         for side in sides:
-            deps = {self.time_ticket(), self.abstract_state_ticket(self._state[side])}
+            now = {self.time_ticket(), self.abstract_state_ticket(self._state[side])}
+            self._reference[side] = self.DeclareCacheEntry(
+                f"reference_{side}",
+                ValueProducer(
+                    allocate=lambda: AbstractValue.Make(()),
+                    calc=lambda c, value, s=side: value.set_value(self._evaluate(c, s)),
+                ),
+                now,
+            )
+            reference = {self.cache_entry_ticket(self._reference[side].cache_index())}
             self.DeclareAbstractOutputPort(
                 f"X_WE_desired_{side}",
                 lambda: AbstractValue.Make(RigidTransform()),
                 lambda c, out, s=side: out.set_value(self._calc_transform(c, s)),
-                deps,
+                reference,
             )
-            for name, size, calc in (
-                ("pose_desired", 7, self._calc_pose),
-                ("V_WE_desired", 6, self._calc_velocity),
-                ("A_WE_desired", 6, self._calc_acceleration),
-                ("segment_done", 2, self._calc_done),
+            for name, size, calc, deps in (
+                ("pose_desired", 7, self._calc_pose, reference),
+                ("V_WE_desired", 6, self._calc_velocity, reference),
+                ("A_WE_desired", 6, self._calc_acceleration, reference),
+                ("segment_done", 2, self._calc_done, now),
             ):
                 self.DeclareVectorOutputPort(
                     f"{name}_{side}",
@@ -176,18 +187,18 @@ class TrajectoryGenerator(LeafSystem):
         return self._arm(context, side).trajectory.evaluate(context.get_time())
 
     def _calc_transform(self, context, side) -> RigidTransform:
-        p, quat, _, _ = self._evaluate(context, side)
+        p, quat, _, _ = self._reference[side].Eval(context)
         return RigidTransform(RotationMatrix(Quaternion(quat)), p)
 
     def _calc_pose(self, context, side) -> np.ndarray:
-        p, quat, _, _ = self._evaluate(context, side)
+        p, quat, _, _ = self._reference[side].Eval(context)
         return np.concatenate((p, quat))
 
     def _calc_velocity(self, context, side) -> np.ndarray:
-        return self._evaluate(context, side)[2]
+        return self._reference[side].Eval(context)[2]
 
     def _calc_acceleration(self, context, side) -> np.ndarray:
-        return self._evaluate(context, side)[3]
+        return self._reference[side].Eval(context)[3]
 
     def _calc_done(self, context, side) -> np.ndarray:
         arm = self._arm(context, side)
