@@ -7,17 +7,22 @@ ends in phase DONE after ~40 s of simulated time (capped at ``--cap`` s). ``--sc
 replaces the rendered perception with the scripted table (the cost of the rest). The simulator
 advances in 0.1 s steps, as the integration tests do.
 
-Prints simulated time, wall time (and the process's CPU time: on a shared machine a wall time
-above it means other jobs took the cores), the real-time factor and the run's events (help request,
-guided end, grasp, cut, release, ...), so a change of behaviour shows; then, in a second run
+The run is repeated ``--repeats`` times (3), each from a freshly built diagram. Prints, per run,
+simulated time, wall time (and the process's CPU time: on a shared machine a wall time above it
+means other jobs took the cores), the real-time factor, and the CPU time of a fixed reference
+workload (Python loops and small numpy products) timed just before: this machine has slow
+spells, when everything, C++ included, runs up to twice as long with no other job in sight, and
+the reference shows them. Then the median factor, which the target is judged on, and the run's
+events (help request, guided end, grasp, cut, release, ...), so a change
+of behaviour shows; then, in one more run
 under cProfile (``--no-profile`` skips it), where the wall time goes, per project module (the
 systems' callbacks) and Drake's C++ (plant step, framework), each Python built-in or library
 call charged to the project module that made it. cProfile slows Python code down, so the
 shares overstate the Python systems somewhat. Last, one JSON line
-``{"sim_s": .., "wall_s": .., "rtf": ..}`` of the plain run.
+``{"sim_s": .., "wall_s": [..], "rtf": [..], "rtf_median": ..}`` of the plain runs.
 
     .venv/bin/python bench/harvest_rtf.py [--scripted] [--set key=value ...] [--cap 90]
-                                          [--no-profile] [--top 25]
+                                          [--repeats 3] [--no-profile] [--top 25]
 """
 
 from __future__ import annotations
@@ -26,9 +31,11 @@ import argparse
 import cProfile
 import json
 import pstats
+import statistics
 import time
 from collections import defaultdict
 
+import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from canopies_drake.cli import add_overrides_argument
@@ -49,6 +56,19 @@ def build(scripted: bool, overrides: list[str]):
     if scripted:
         scenario.perception = "scripted"
     return build_harvest_diagram(scenario)
+
+
+def reference_seconds() -> float:
+    """CPU seconds of a fixed workload like the simulation's: Python calls and small numpy
+    products; a slow spell of the machine lengthens it as it does the runs."""
+    start = time.process_time()
+    A, x = np.full((6, 6), 0.1), np.ones(6)
+    for _ in range(80_000):
+        x = A @ x + 1.0
+    total = 0
+    for i in range(1_200_000):
+        total += i % 7
+    return time.process_time() - start
 
 
 def run(h, cap: float):
@@ -121,18 +141,30 @@ def main():
     parser.add_argument("--cap", type=float, default=90.0, help="simulated seconds at most")
     parser.add_argument("--scripted", action="store_true", help="scripted perception")
     add_overrides_argument(parser)
+    parser.add_argument("--repeats", type=int, default=3, help="plain runs (median judged)")
     parser.add_argument("--no-profile", action="store_true", help="skip the cProfile run")
     parser.add_argument("--top", type=int, default=25, help="functions listed by self time")
     args = parser.parse_args()
 
-    t0 = time.perf_counter()
-    h = build(args.scripted, args.overrides)
-    print(f"build: {time.perf_counter() - t0:.2f} s (not counted)")
-    sim_s, wall_s, cpu_s, phase, events = run(h, args.cap)
-    rtf = sim_s / wall_s
+    if args.repeats < 1:
+        parser.error("--repeats: expected at least 1")
+    walls, rtfs = [], []
+    for i in range(args.repeats):
+        reference = reference_seconds()
+        t0 = time.perf_counter()
+        h = build(args.scripted, args.overrides)
+        build_s = time.perf_counter() - t0
+        sim_s, wall_s, cpu_s, phase, events = run(h, args.cap)
+        walls.append(wall_s)
+        rtfs.append(sim_s / wall_s)
+        print(
+            f"run {i + 1}: simulated {sim_s:.2f} s in {wall_s:.2f} s wall ({cpu_s:.2f} s CPU; "
+            f"build {build_s:.2f} s not counted): real-time factor {rtfs[-1]:.2f}; "
+            f"reference workload {reference:.3f} s CPU"
+        )
+    rtf = statistics.median(rtfs)
     print(
-        f"simulated {sim_s:.2f} s in {wall_s:.2f} s wall ({cpu_s:.2f} s CPU): "
-        f"real-time factor {rtf:.2f} (target {TARGET_RTF:.1f}: "
+        f"real-time factor, median of {args.repeats}: {rtf:.2f} (target {TARGET_RTF:.1f}: "
         f"{'met' if rtf >= TARGET_RTF else 'not met'})"
     )
     print(f"final phase: {phase.name}")
@@ -160,7 +192,16 @@ def main():
         print(f"\ntop {args.top} functions by self time:")
         stats.sort_stats("tottime").print_stats(args.top)
 
-    print(json.dumps({"sim_s": round(sim_s, 3), "wall_s": round(wall_s, 3), "rtf": round(rtf, 3)}))
+    print(
+        json.dumps(
+            {
+                "sim_s": round(sim_s, 3),
+                "wall_s": [round(w, 3) for w in walls],
+                "rtf": [round(r, 3) for r in rtfs],
+                "rtf_median": round(rtf, 3),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":
