@@ -9,15 +9,14 @@ advances in 0.1 s steps, as the integration tests do.
 
 The run is repeated ``--repeats`` times (3), each from a freshly built diagram. Prints, per run,
 simulated time, wall time (and the process's CPU time: on a shared machine a wall time above it
-means other jobs took the cores), the real-time factor, and the CPU time of a fixed reference
-workload (Python loops and small numpy products) timed just before: this machine has slow
-spells, when everything, C++ included, runs up to twice as long with no other job in sight, and
-the reference shows them. Then the median factor, which the target is judged on, and the run's
-events (help request, guided end, grasp, cut, release, ...), so a change
-of behaviour shows; then, in one more run
-under cProfile (``--no-profile`` skips it), where the wall time goes, per project module (the
-systems' callbacks) and Drake's C++ (plant step, framework), each Python built-in or library
-call charged to the project module that made it. cProfile slows Python code down, so the
+means other jobs took the cores) and the real-time factor. This machine has slow spells, when a
+run takes up to twice as long in user CPU time with no other job in sight (a small Python and
+numpy workload timed alongside did not show them, so they hit the simulation's memory traffic
+harder). Then the median factor, which the target is judged on, and the run's events (help
+request, guided end, grasp, cut, release, ...), so a change of behaviour shows; then, in one
+more run under cProfile (``--no-profile`` skips it), where the wall time goes, per project
+module (the systems' callbacks) and Drake's C++ (plant step, framework), each Python built-in or
+library call charged to the project module that made it. cProfile slows Python code down, so the
 shares overstate the Python systems somewhat. Last, one JSON line
 ``{"sim_s": .., "wall_s": [..], "rtf": [..], "rtf_median": ..}`` of the plain runs.
 
@@ -35,11 +34,11 @@ import statistics
 import time
 from collections import defaultdict
 
-import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from canopies_drake.cli import add_overrides_argument
 from canopies_drake.diagram import build_harvest_diagram
+from canopies_drake.runner import frozen_heap
 from canopies_drake.scenarios import load_scenario
 from canopies_drake.systems.harvest_fsm import Phase
 
@@ -58,19 +57,6 @@ def build(scripted: bool, overrides: list[str]):
     return build_harvest_diagram(scenario)
 
 
-def reference_seconds() -> float:
-    """CPU seconds of a fixed workload like the simulation's: Python calls and small numpy
-    products; a slow spell of the machine lengthens it as it does the runs."""
-    start = time.process_time()
-    A, x = np.full((6, 6), 0.1), np.ones(6)
-    for _ in range(80_000):
-        x = A @ x + 1.0
-    total = 0
-    for i in range(1_200_000):
-        total += i % 7
-    return time.process_time() - start
-
-
 def run(h, cap: float):
     """Advances to DONE (or ``cap``); returns (sim s, wall s, CPU s, final phase, events)."""
     simulator = Simulator(h.diagram)
@@ -79,11 +65,12 @@ def run(h, cap: float):
     fsm_context = fsm.GetMyContextFromRoot(context)
     phase_port = fsm.GetOutputPort("fsm_phase")
     t0, c0 = time.perf_counter(), time.process_time()
-    simulator.Initialize()
-    phase = Phase(int(phase_port.Eval(fsm_context)[0]))
-    while phase != Phase.DONE and context.get_time() < cap - 1e-9:
-        simulator.AdvanceTo(min(cap, context.get_time() + 0.1))
+    with frozen_heap():  # as canopies_drake.runner simulates
+        simulator.Initialize()
         phase = Phase(int(phase_port.Eval(fsm_context)[0]))
+        while phase != Phase.DONE and context.get_time() < cap - 1e-9:
+            simulator.AdvanceTo(min(cap, context.get_time() + 0.1))
+            phase = Phase(int(phase_port.Eval(fsm_context)[0]))
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     events = fsm.GetOutputPort("events").Eval(fsm_context)
     return context.get_time(), wall, cpu, phase, events
@@ -150,7 +137,6 @@ def main():
         parser.error("--repeats: expected at least 1")
     walls, rtfs = [], []
     for i in range(args.repeats):
-        reference = reference_seconds()
         t0 = time.perf_counter()
         h = build(args.scripted, args.overrides)
         build_s = time.perf_counter() - t0
@@ -159,8 +145,7 @@ def main():
         rtfs.append(sim_s / wall_s)
         print(
             f"run {i + 1}: simulated {sim_s:.2f} s in {wall_s:.2f} s wall ({cpu_s:.2f} s CPU; "
-            f"build {build_s:.2f} s not counted): real-time factor {rtfs[-1]:.2f}; "
-            f"reference workload {reference:.3f} s CPU"
+            f"build {build_s:.2f} s not counted): real-time factor {rtfs[-1]:.2f}"
         )
     rtf = statistics.median(rtfs)
     print(

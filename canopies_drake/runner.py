@@ -21,6 +21,8 @@ scenario, a diagram that does not build) leaves no folder.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -108,6 +110,19 @@ def _hold_diagram(scenario: Scenario, meshcat: Meshcat | None):
     return builder.Build(), station, loggers, visualizer, None
 
 
+@contextlib.contextmanager
+def frozen_heap():
+    """Moves every object alive now (the diagram, the libraries) out of the garbage collector's
+    reach while the block runs, so that its full collections do not walk them again and again
+    (they were ~2% of a harvest run); the objects made meanwhile are collected as usual."""
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
 def _visualizer(builder, station_diagram: Diagram, scenario: Scenario, meshcat):
     if meshcat is None:
         return None
@@ -173,16 +188,17 @@ def simulate(
         fsm_context = fsm.GetMyContextFromRoot(context)
     interruption = None
     try:
-        simulator.Initialize()
-        while context.get_time() < scenario.duration - 1e-9:
-            simulator.AdvanceTo(min(scenario.duration, context.get_time() + CHUNK))
-            if progress is not None:
-                progress(context.get_time(), scenario.duration, time.perf_counter() - start)
-            if (
-                done_phase is not None
-                and int(fsm.GetOutputPort("fsm_phase").Eval(fsm_context)[0]) == done_phase
-            ):
-                break
+        with frozen_heap():
+            simulator.Initialize()
+            while context.get_time() < scenario.duration - 1e-9:
+                simulator.AdvanceTo(min(scenario.duration, context.get_time() + CHUNK))
+                if progress is not None:
+                    progress(context.get_time(), scenario.duration, time.perf_counter() - start)
+                if (
+                    done_phase is not None
+                    and int(fsm.GetOutputPort("fsm_phase").Eval(fsm_context)[0]) == done_phase
+                ):
+                    break
     except (KeyboardInterrupt, Exception) as e:  # the folder still gets what was logged
         interruption = e
     wall = time.perf_counter() - start

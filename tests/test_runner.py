@@ -1,6 +1,11 @@
-"""The harvest verdict's help sequence: each help request, then its guided phase, then a cut."""
+"""Runner pieces that need no simulation: the harvest verdict's help sequence (each help
+request, then its guided phase, then a cut) and the frozen heap around a simulation."""
 
-from canopies_drake.runner import help_sequence_ok
+import gc
+
+import pytest
+
+from canopies_drake.runner import frozen_heap, help_sequence_ok
 
 
 def test_help_is_followed_by_the_guided_phase_before_the_cut():
@@ -17,3 +22,14 @@ def test_a_cut_before_the_guided_phase_ends_fails():
     assert not help_sequence_ok(["help_request", "guided_end", "cut", "help_request", "release"])
     assert not help_sequence_ok(["help_request"])  # never guided to the end
     assert not help_sequence_ok(["cut", "release"])  # no help asked: nothing to check
+
+
+def test_the_heap_is_frozen_only_while_simulating():
+    assert gc.get_freeze_count() == 0
+    with frozen_heap():
+        assert gc.get_freeze_count() > 0  # the objects alive before the block
+        assert gc.isenabled()  # new objects are still collected
+    assert gc.get_freeze_count() == 0
+    with pytest.raises(KeyboardInterrupt), frozen_heap():
+        raise KeyboardInterrupt  # Ctrl-C in a run: the heap is unfrozen all the same
+    assert gc.get_freeze_count() == 0
