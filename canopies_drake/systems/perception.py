@@ -345,7 +345,7 @@ class RenderScene(Diagram):
 
         def frame_of(body) -> FrameId:
             if body.index() not in self._frames:
-                frame = GeometryFrame(f"{body.scoped_name()}")
+                frame = GeometryFrame(str(body.scoped_name()))
                 self._frames[body.index()] = scene_graph.RegisterFrame(source, frame)
             return self._frames[body.index()]
 
