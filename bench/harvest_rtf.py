@@ -3,7 +3,7 @@
 Scenario ``semi_autonomous_harvest`` as configured (rendered head and wrist cameras):
 the cameras miss the occluded peduncle, the FSM asks for help, the simulated operator guides
 the tool, and the robot grasps, cuts, releases the bunch over the box and goes home; the run
-ends in phase DONE after ~40 s of simulated time (capped at ``--cap`` s). ``--scripted``
+ends in phase DONE after ~46 s of simulated time (capped at ``--cap`` s). ``--scripted``
 replaces the rendered perception with the scripted table (the cost of the rest). The simulator
 advances in 0.1 s steps, as the integration tests do.
 

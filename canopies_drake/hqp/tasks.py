@@ -38,12 +38,13 @@ Conventions, derived from each task's stated intent (the paper's printed signs d
   value σ is well above λ, and bounds the rates along one below it. λ = 0 keeps exact rows.
   A side that tracks its reference keeps the paper's exact rows (Eqs. 23–29), except close to
   a singularity of its arm: its stiffness holds the tool near a reachable reference, but while
-  the other tool is guided the body moves under it, and holding the tool still in W can take
-  the arm through a wrist singularity (joint 6 at 0), where exact rows spin joints 5 and 7 at
-  their limits. So a tracked side is damped with the variable λ √(1 − (σ/ε)²) while σ, the
-  smallest singular value of its arm's 6 x 7 Jacobian (rows [v; ω], the seven arm columns),
-  is below ε (``singularity_threshold``), the singularity-robust damping of Chiaverini (1997);
-  above ε, and with ε = 0, its rows stay exact.
+  the other tool is guided the body moves under it, and holding the tool still in W can
+  stretch the arm to its elbow singularity (joint 4 at 0), where exact rows ask for rates that
+  grow as 1/σ and the level chatters at the velocity limits. So a tracked side is damped with
+  the variable λ √(1 − (σ/ε)²) while σ, the smallest singular value of its arm's 6 x 7
+  Jacobian (rows [v; ω], the seven arm columns), is below ε (``singularity_threshold``), the
+  singularity-robust damping of Chiaverini (1997); above ε, and with ε = 0, its rows stay
+  exact.
 * Joint limits (Eqs. 12–15) merge into one box row per joint:
   max(q̇_min, −φ (q − q_min)) <= q̇ <= min(q̇_max, φ (q_max − q)); when a joint is so far past
   a limit that the CBF asks for more than the velocity limit, both bounds become that limit
