@@ -140,7 +140,7 @@ class Hierarchy:
                 out.append(Level(r.A, r.lower, r.upper, name, r.weight))
             else:
                 weight = 1.0
-                if any(np.ndim(r.weight) or r.weight != 1.0 for r in rows):
+                if any(r.weight.__class__ is not float or r.weight != 1.0 for r in rows):
                     weight = np.concatenate(
                         [np.broadcast_to(r.weight, r.lower.shape) for r in rows]
                     )

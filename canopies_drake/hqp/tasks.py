@@ -410,7 +410,17 @@ class Admittance(Task):
         self._update_derived()
 
     def set_mode(self, side: str, mass, damping, stiffness, track_reference: bool) -> None:
-        """Sets ``side``'s gains and whether it tracks its reference (False: hand-guiding)."""
+        """Sets ``side``'s gains and whether it tracks its reference (False: hand-guiding).
+        Called with the mode and the very gain arrays already set, it does nothing (the
+        controller calls it every tick)."""
+        gains = self.gains[side]
+        if (
+            self.tracking[side] == track_reference
+            and gains[0] is mass
+            and gains[1] is damping
+            and gains[2] is stiffness
+        ):
+            return
         self.tracking[side] = track_reference
         self.set_gains(side, mass, damping, stiffness)
 
@@ -458,7 +468,7 @@ class Admittance(Task):
         eps, lam = self.singularity_threshold, self.singularity_damping
         for k, side, arm in self._watched:
             J = state.frames[self.frames[side]].J_W[:, arm]
-            sigma = np.linalg.svd(J, compute_uv=False)[-1]
+            sigma = _smallest_singular_value_below(J, eps)
             if sigma < eps:
                 if not isinstance(weight, np.ndarray) or not weight.flags.writeable:
                     weight = np.broadcast_to(weight, (6 * len(self.sides),)).copy()
@@ -505,6 +515,44 @@ class Admittance(Task):
 
 
 _IDENTITY_QUATERNION = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def _smallest_singular_value_below(J: np.ndarray, eps: float) -> float:
+    """σ_min of J (m x n, m <= n) if it is below ``eps``, else ``inf``. The Cholesky screen
+    settles the common case; only when it fails is the SVD computed."""
+    if _singular_values_at_least(J, eps):
+        return math.inf
+    return float(np.linalg.svd(J, compute_uv=False)[-1])
+
+
+@numba.njit(cache=True)
+def _singular_values_at_least(J, eps):
+    """Whether every singular value of J (m x n, m <= n) is >= ``eps``: exactly when
+    J Jᵀ − eps² I is positive semidefinite, tested by Cholesky (a few hundred flops for 6 x 7;
+    a zero pivot counts as failed, so the caller's SVD decides the boundary case)."""
+    m, n = J.shape
+    L = np.empty((m, m))
+    for i in range(m):
+        for j in range(i + 1):
+            v = 0.0
+            for c in range(n):
+                v += J[i, c] * J[j, c]
+            L[i, j] = v
+        L[i, i] -= eps * eps
+    for j in range(m):
+        d = L[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 0.0:
+            return False
+        d = math.sqrt(d)
+        L[j, j] = d
+        for i in range(j + 1, m):
+            v = L[i, j]
+            for k in range(j):
+                v -= L[i, k] * L[j, k]
+            L[i, j] = v / d
+    return True
 
 
 @numba.njit(cache=True)

@@ -166,7 +166,11 @@ class HumanOperator(LeafSystem):
       restarts the sequence wait ``reaction_delay`` → guide → release. Dropping the request
       makes the operator let go at once (the FSM has taken the tool back). Unconnected: never.
     * ``X_WE_measured_{side}`` (abstract RigidTransform): the TCP pose; needed for the side being
-      guided, sampled every update for every connected side (the velocity estimate).
+      guided. It is sampled for every connected side at every update while help is requested
+      and from one update before a push ``toward_W`` until its end (the velocity estimate
+      needs the previous sample), and not read otherwise; a side's first sample after a pause
+      has no velocity estimate (v = 0), e.g. the first guided update with ``reaction_delay``
+      0.
     * ``target_W_{side}`` (3, m): where the operator brings that tool; needed for the side
       being guided.
     * ``wrench_external_W_{side}`` (6): [f; τ] (N, N·m) in W, applied at the TCP: the guidance
@@ -192,6 +196,7 @@ class HumanOperator(LeafSystem):
         self._config.validate()
         if not period > 0:
             raise ValueError(f"period must be positive [s], got {period!r}")
+        self._period = period
         self._pushes = list(pushes)
         for push in self._pushes:
             push.validate()
@@ -259,11 +264,15 @@ class HumanOperator(LeafSystem):
             raise RuntimeError(f"help_request: side index must be 0 (left) or 1 (right): {side}")
         return True, index
 
-    def _sample_tcps(self, context, discrete_state) -> dict:
-        """{side: (p_WT, v_WT)} for connected sides; v is None on the first sample."""
+    def _sample_tcps(self, context, discrete_state, needed: bool) -> dict:
+        """{side: (p_WT, v_WT)} for connected sides; v is None on the first sample after a
+        pause. Not ``needed``: {} and the previous samples are forgotten."""
         t = context.get_time()
         tcps = {}
         for side in SIDES:
+            if not needed:
+                discrete_state.get_mutable_vector(self._previous[side]).SetAtIndex(3, math.nan)
+                continue
             if not self._measured[side].HasValue(context):
                 continue
             p = self._measured[side].Eval(context).translation()
@@ -298,9 +307,16 @@ class HumanOperator(LeafSystem):
         cfg = self._config
         mode = discrete_state.get_mutable_vector(self._mode).get_mutable_value()
         phase, side_index, t_phase, aligned_since, was_requested, was_side = mode
-        tcps = self._sample_tcps(context, discrete_state)
-
         requested, index = self._read_request(context)
+        tcps = self._sample_tcps(
+            context,
+            discrete_state,
+            requested
+            or any(
+                toward is not None and t_start - self._period - _TIME_EPS <= t < t_end - _TIME_EPS
+                for t_start, t_end, _, _, toward in self._push_wrenches
+            ),
+        )
         if requested and (was_requested < 0.5 or index != int(was_side)):
             phase, side_index, t_phase = WAITING, index, t
         elif not requested:

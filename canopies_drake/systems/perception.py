@@ -564,7 +564,11 @@ def detect_bunches(
 
 @dataclass(frozen=True)
 class _State:
-    """The request/latency pipeline: last request taken, the run in flight, the published one."""
+    """The request/latency pipeline: last request taken, the run in flight, the published one.
+
+    Replaced, never mutated, and its detections are frozen (read-only arrays), so a copy is the
+    state itself: that spares Drake a deep copy of every detection at every plant step (the
+    simulator copies the whole state for the plant's unrestricted update)."""
 
     last_request_id: int = 0
     pending: tuple = ()
@@ -572,6 +576,12 @@ class _State:
     release_time: float = math.inf
     published: tuple = ()
     published_id: int = 0
+
+    def __copy__(self):
+        return self
+
+    def __deepcopy__(self, memo):
+        return self
 
 
 class _RequestPipeline(LeafSystem):

@@ -12,6 +12,7 @@ from canopies_drake.hqp.tasks import (
     Posture,
     SelfCollisions,
     TaskInputs,
+    _smallest_singular_value_below,
     orientation_error,
     rotation_to_quaternion,
 )
@@ -261,3 +262,24 @@ def test_a_tracked_arm_is_damped_only_near_a_singularity(robot, kin):
         np.testing.assert_array_equal(weight[:6], 1.0)  # the left arm is far from singular
         lam_here = lam * np.sqrt(1 - (sigma / 0.02) ** 2)
         np.testing.assert_allclose(weight[6:], DEFAULT_DAMPING / (2 * lam_here**2 * D**2))
+
+
+def test_smallest_singular_value_below_matches_svd():
+    """The Cholesky screen reports σ_min exactly when it is below the threshold, else inf."""
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        U, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+        V, _ = np.linalg.qr(rng.normal(size=(7, 7)))
+        sigma = np.sort(10.0 ** rng.uniform(-4, 0, 6))[::-1]
+        J = U @ np.hstack([np.diag(sigma), np.zeros((6, 1))]) @ V.T
+        for eps in (0.5 * sigma[-1], 2.0 * sigma[-1]):
+            found = _smallest_singular_value_below(J, eps)
+            if sigma[-1] < eps:
+                assert found == pytest.approx(sigma[-1], rel=1e-6, abs=1e-9)
+            else:
+                assert found == np.inf
+    # A column slice (not contiguous), as the task passes it, and an exactly singular J.
+    J = rng.normal(size=(6, 18))
+    J[:, 3:10][:, 6] = 0.0
+    J[:, 3:10][5] = J[:, 3:10][4]
+    assert _smallest_singular_value_below(J[:, 3:10], 0.02) == pytest.approx(0.0, abs=1e-7)

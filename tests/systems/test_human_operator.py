@@ -169,6 +169,30 @@ def test_scripted_pushes_appear_in_their_windows_only_regardless_of_help_request
     assert np.count_nonzero(right[:, 1]) == 50 and np.count_nonzero(right[:, 5]) == 10
 
 
+def test_a_pull_toward_a_point_has_its_velocity_estimate_from_its_first_tick():
+    """The TCP is sampled from one update before a ``toward_W`` push: its very first tick
+    already damps with the backward-difference speed; after the push, a help request's first
+    sample has none (the samples paused in between)."""
+    cfg = OperatorConfig(reaction_delay=0.0)
+    push = Push(1.0, 1.2, "right", toward_W=list(TARGET))
+    velocity = np.array([0.0, 0.2, 0.0])
+
+    def p_of_t(t):
+        return TARGET + [-0.05, 0.0, 0.0] + velocity * (t - 1.1)
+
+    out = Rig(HumanOperator(cfg, [push], period=PERIOD)).run(
+        2.0, p_of_t, lambda t: (1.0, 1.0) if t >= 1.5 - 1e-9 else (0.0, 0.0)
+    )
+    t, p, f = out["t"], out["p"], out["wrench_right"][:, :3]
+    inside = (t > push.t_start - 1e-9) & (t < push.t_end - 1e-9)
+    expected = cfg.stiffness * (TARGET - p) - cfg.damping * velocity
+    np.testing.assert_allclose(f[inside], expected[inside], atol=1e-9)
+    assert not np.any(f[(t < push.t_start - 1e-9) | ((t > push.t_end - 1e-9) & (t < 1.5 - 1e-9))])
+    k = np.flatnonzero(t > 1.5 - 1e-9)
+    np.testing.assert_allclose(f[k[0]], cfg.stiffness * (TARGET - p[k[0]]), atol=1e-9)
+    np.testing.assert_allclose(f[k[1]], expected[k[1]], atol=1e-9)
+
+
 def test_lab_push_sequence_is_the_papers_three_pushes():
     directions = {"other_arm": [0.0, 0.4, 0.0], "torso": [-2.0, 2.0, 0.0], "base": [0, 0, -1]}
     pushes = lab_push_sequence("right", directions, magnitude=10.0, duration=5.0, gap=8.0)

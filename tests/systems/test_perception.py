@@ -289,6 +289,22 @@ def test_scripted_back_end_returns_its_table_after_the_latency():
     assert rig.advance_to(3.0) == ([], 3)
 
 
+def test_a_cloned_context_shares_the_published_state_but_goes_its_own_way():
+    """The pipeline's state is copied by reference (it is replaced, never mutated): a clone
+    keeps what was published and takes its own requests without touching the original."""
+    table = {"head": {"a": ((0.1, 0.8, 1.7), 0.95)}, "left_wrist": {"b": ((0.4, 0.8, 1.6), 0.5)}}
+    rig = ScriptedRig(ScriptedPerception(table, PerceptionConfig(latency=0.1)))
+    rig.request(1, "head")
+    published, _ = rig.advance_to(0.3)
+    clone = ScriptedRig(rig.system)
+    clone.context = rig.context.Clone()
+    clone.simulator = Simulator(clone.system, clone.context)
+    assert clone.advance_to(0.3) == (published, 1)
+    clone.request(2, "left_wrist")
+    assert [d.bunch for d in clone.advance_to(0.6)[0]] == ["b"]
+    assert rig.advance_to(0.6) == (published, 1)
+
+
 def test_scripted_from_bunches_uses_true_grasp_points_and_occlusion():
     bunches = load_scenario("home_pose").vineyard.bunches
     rig = ScriptedRig(ScriptedPerception.from_bunches(bunches, PerceptionConfig(latency=0.0)))
