@@ -71,6 +71,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import daqp
+import numba
 import numpy as np
 
 __all__ = ["HQPSolution", "HQPStatus", "HierarchicalQP", "Level", "LevelStatus"]
@@ -113,17 +114,75 @@ def _box_structure(A: np.ndarray, checked: bool = False) -> tuple | None:
     result = (None, False, False)
     if m == n and A is _identity(m):
         result = (np.arange(m), True, True)
-    elif m and np.count_nonzero(A) == m:
-        rows = np.arange(m)
-        index = A.argmax(axis=1)
-        # m nonzeros and a 1 in every row: exactly one entry, 1, per row. (count_nonzero is
-        # used over .all(), which costs several times more on small arrays.)
-        if np.count_nonzero(A[rows, index] == 1.0) == m:
-            identity = m == n and np.count_nonzero(index == rows) == m
-            result = (index, identity, identity or np.bincount(index).max() == 1)
+    elif m:
+        index = np.empty(m, dtype=np.intp)
+        kind = _selection_rows(A, index)
+        if kind:
+            result = (index, kind == 3, kind >= 2)
     if not A.flags.writeable and len(_BOX_CACHE) < 64:
         _BOX_CACHE[id(A)] = (A, *result)
     return result
+
+
+@numba.njit(cache=True)
+def _selection_rows(A, index):
+    """0 unless every row of A has exactly one nonzero entry and it is 1 (its column goes to
+    ``index``); then 1, 2 if no column repeats, 3 if A is the identity."""
+    m, n = A.shape
+    for r in range(m):
+        index[r] = -1
+        for c in range(n):
+            a = A[r, c]
+            if a != 0.0:
+                if a != 1.0 or index[r] >= 0:
+                    return 0
+                index[r] = c
+        if index[r] < 0:
+            return 0
+    seen = np.zeros(n, dtype=np.bool_)
+    identity = m == n
+    for r in range(m):
+        if seen[index[r]]:
+            return 1
+        seen[index[r]] = True
+        identity = identity and index[r] == r
+    return 3 if identity else 2
+
+
+@numba.njit(cache=True)
+def _bounds_summary(lower, upper):
+    """(smallest gap upper − lower, equality rows): the gap is NaN if a bound is NaN or a row
+    has the same infinity on both sides, −inf if a row has lower = +inf or upper = −inf, as
+    numpy's min of the gaps would be (0.0 for no rows)."""
+    smallest, equalities = math.inf, 0
+    for r in range(len(lower)):
+        gap = upper[r] - lower[r]
+        if gap != gap:
+            return math.nan, 0
+        if gap < smallest:
+            smallest = gap
+        if gap == 0.0:
+            equalities += 1
+    return (smallest if len(lower) else 0.0), equalities
+
+
+@numba.njit(cache=True)
+def _all_finite(a):
+    """Whether every entry of the 1-D array a is finite."""
+    for x in a:
+        if not math.isfinite(x):
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def _all_finite_2d(A):
+    """Whether every entry of the 2-D array A (any layout) is finite."""
+    for r in range(A.shape[0]):
+        for c in range(A.shape[1]):
+            if not math.isfinite(A[r, c]):
+                return False
+    return True
 
 
 def _rows(bound, m: int) -> np.ndarray:
@@ -173,20 +232,18 @@ class Level:
                 f"{A.shape}, got {lower.shape} and {upper.shape}"
             )
         if lower is upper:  # an equality task's b: no gaps to inspect
-            if not math.isfinite(lower.sum()):
+            if not _all_finite(lower):
                 raise ValueError(f"level {name!r}: lower or upper contains NaN or inf")
             n_equalities, smallest_gap = m, 0.0
         else:
-            # One pass over the bounds: the smallest gap is NaN if any bound is NaN or a row has
-            # the same infinity on both sides, -inf if a row has lower = +inf or upper = -inf.
-            gap = upper - lower
-            smallest_gap = gap.min() if m else 0.0
+            # One pass over the bounds (a numba kernel: on rows this short, numpy's reductions
+            # cost more in call overhead than in arithmetic).
+            smallest_gap, n_equalities = _bounds_summary(lower, upper)
             if not smallest_gap > -math.inf:
                 self._raise_bad_bounds(lower, upper)
-            n_equalities = int(np.count_nonzero(gap == 0.0))
         box = _box_structure(A)  # a cached (constant, read-only) A was checked when first seen
         if box is None:
-            if not math.isfinite(A.sum()):
+            if not _all_finite_2d(A):
                 raise ValueError(f"level {name!r}: A contains NaN or inf")
             box = _box_structure(A, checked=True)
         if slack_weight.__class__ is float or isinstance(slack_weight, (int, float)):
@@ -368,6 +425,55 @@ class _Stack:
             self.sense[n : n + rows][missed] = 0
 
 
+@numba.njit(cache=True)
+def _slack(A, qd, lower, upper, identity, equalities, Aq, w):
+    """Aq = A qd (qd itself if ``identity``) and the slack w = clip(A qd, lower, upper) − A qd
+    (lower − A qd if every row is an equality); returns w·w."""
+    w_sq = 0.0
+    for r in range(len(lower)):
+        if identity:
+            v = qd[r]
+        else:
+            v = 0.0
+            for c in range(len(qd)):
+                v += A[r, c] * qd[c]
+        Aq[r] = v
+        if equalities:
+            s = lower[r] - v
+        else:
+            s = min(max(v, lower[r]), upper[r]) - v
+        w[r] = s
+        w_sq += s * s
+    return w_sq
+
+
+_NO_WEIGHTS = np.empty(0)
+_ALL_ROWS = np.empty(0, dtype=np.bool_)
+
+
+@numba.njit(cache=True)
+def _fold_equalities(A, b, weight, weights, eq, damping, H, f):
+    """H = damping I + 2 Aᵀ W A and f = −2 Aᵀ W b over the rows of ``eq`` (every row when it
+    is empty), W = ``weights`` per row or the scalar ``weight`` when ``weights`` is empty."""
+    m, n = A.shape
+    for i in range(n):
+        f[i] = 0.0
+        for j in range(n):
+            H[i, j] = 0.0
+        H[i, i] = damping
+    for r in range(m):
+        if len(eq) and not eq[r]:
+            continue
+        w2 = 2.0 * (weights[r] if len(weights) else weight)
+        for i in range(n):
+            a = w2 * A[r, i]
+            if a == 0.0:
+                continue
+            f[i] -= a * b[r]
+            for j in range(n):
+                H[i, j] += a * A[r, j]
+
+
 def _soft_weights(model: daqp.Model, n_hard: int, weight, n_soft: int) -> None:
     """Give the last ``n_soft`` constraints the Eq. (10) slack weight: daqp adds
     ``s^2 / (2 rho)`` for a violation ``s`` in the problem's own scale, so ``rho = 1 / (2 W)``."""
@@ -408,14 +514,17 @@ class _DaqpLevel:
                 self.f[...] = 0.0
                 self._folded = False
             return changed
-        if eq is not None:
-            A, b = A[eq], b[eq]
-            weight = weight if isinstance(weight, float) else weight[eq]
-        # With G = -2 W A: H = damping I - A^T G and f = b^T G.
-        G = (-2.0 * weight) * A if isinstance(weight, float) else (-2.0 * weight)[:, None] * A
-        np.dot(A.T, G, out=self.H)  # np.dot: less call overhead than matmul on small arrays
-        np.subtract(self._damping_I, self.H, out=self.H)
-        np.dot(b, G, out=self.f)
+        scalar = isinstance(weight, float)
+        _fold_equalities(
+            A,
+            b,
+            weight if scalar else 1.0,
+            _NO_WEIGHTS if scalar else weight,
+            _ALL_ROWS if eq is None else eq,
+            self._damping_I[0, 0],
+            self.H,
+            self.f,
+        )
         self._folded = True
         return True
 
@@ -774,15 +883,9 @@ class HierarchicalQP:
                 if note:
                     notes.append(f"level {i} ({level.name!r}): {note}")
                 qd = x
-            Aq = qd if level.box_identity else level.A @ qd
-            if n_eq == m:
-                w = lower - Aq
-            else:
-                w = np.maximum(Aq, lower)
-                np.minimum(w, upper, out=w)
-                w -= Aq
-            # A NaN or inf in qd reaches every entry of A qd (0 * inf is NaN), hence w @ w.
-            w_sq = float(w @ w)
+            Aq, w = np.empty(m), np.empty(m)
+            # A NaN or inf in qd reaches every entry of A qd (0 * inf is NaN), hence w_sq.
+            w_sq = _slack(level.A, qd, lower, upper, level.box_identity, n_eq == m, Aq, w)
             if not math.isfinite(w_sq) or (not m and not math.isfinite(qd @ qd)):
                 times.append(time.perf_counter() - start)
                 return self._failure(levels, i, statuses, times, "non-finite result")

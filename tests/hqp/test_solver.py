@@ -502,3 +502,37 @@ def test_a_level_daqp_cannot_solve_is_solved_by_clarabel(monkeypatch):
     solution = HierarchicalQP(6).solve(levels)
     assert solution.ok and "solved by Clarabel" in solution.message
     np.testing.assert_allclose(solution.qdot, expected.qdot, atol=1e-7)
+
+
+def test_level_structure_matches_a_direct_reading():
+    """The kernels that read a level's structure agree with numpy on selection rows (box),
+    equality counts and bad bounds, for any memory layout of A."""
+    eye = np.eye(4)
+    cases = {
+        "identity": (eye.copy(), (True, True, [0, 1, 2, 3])),
+        "permutation": (eye[[2, 0, 3, 1]].copy(), (False, True, [2, 0, 3, 1])),
+        "repeated joint": (eye[[0, 2, 2]].copy(), (False, False, [0, 2, 2])),
+        "fortran order": (np.asfortranarray(eye[[1, 3]]), (False, True, [1, 3])),
+        "column view": (np.eye(5)[:, :4][[3, 0]], (False, True, [3, 0])),
+        "minus one": (-eye[:2], None),
+        "a two": (2 * eye[:2], None),
+        "two entries": (eye[:2] + eye[[1, 2]], None),
+        "zero row": (np.vstack([eye[0], np.zeros(4)]), None),
+    }
+    for name, (A, expected) in cases.items():
+        level = Level(A, np.zeros(len(A)), np.ones(len(A)), name)
+        if expected is None:
+            assert level.box_index is None and not level.box_unique, name
+        else:
+            identity, unique, index = expected
+            np.testing.assert_array_equal(level.box_index, index, err_msg=name)
+            assert (level.box_identity, level.box_unique) == (identity, unique), name
+    lower, upper = np.array([0.0, 1.0, -np.inf, 2.0]), np.array([0.0, 3.0, 0.0, 2.0])
+    level = Level(np.ones((4, 3)), lower, upper)
+    assert level.n_equalities == 2 and not level.has_crossed_bounds
+    assert Level(np.ones((2, 3)), [1.0, 0.0], [0.5, 1.0]).has_crossed_bounds
+    for lo, up in (([0.0, np.nan], [1.0, 1.0]), ([np.inf, 0.0], [np.inf, 1.0]), ([0.0], [-np.inf])):
+        with pytest.raises(ValueError):
+            Level(np.ones((len(lo), 3)), lo, up)
+    with pytest.raises(ValueError, match="A contains"):
+        Level(np.full((2, 3), np.inf)[:, ::2], [0.0, 0.0], [1.0, 1.0])
