@@ -234,7 +234,7 @@ class PoseSegment:
         half = 0.5 * s * self.angle
         q = np.concatenate(([math.cos(half)], math.sin(half) * self.axis))
         q = _quaternion_multiply(q, self.start_quat)
-        return q / np.linalg.norm(q)
+        return q / math.sqrt(q @ q)
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(p [m], quaternion [w, x, y, z], V = [v; ω] [m/s, rad/s], A = [a; α]) at local t [s].

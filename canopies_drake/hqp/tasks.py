@@ -228,7 +228,10 @@ class VirtualWalls(Task):
                 (frame, n / np.linalg.norm(n), p1, np.array([point_names.index(x) for x in names]))
             )
         m = sum(len(idx) for *_, idx in self._walls)
+        # Constant rows' bounds, shared by every tick's Rows (read-only).
         self._inf, self._mins = np.full(m, np.inf), np.full(m, min_distance)
+        self._inf.setflags(write=False)
+        self._mins.setflags(write=False)
 
     def rows(self, state, inputs):
         A, sigma = [], []
@@ -242,9 +245,7 @@ class VirtualWalls(Task):
             sigma.append(d)
         A = A[0] if len(A) == 1 else np.vstack(A)
         h = (sigma[0] if len(sigma) == 1 else np.concatenate(sigma)) - self.min_distance
-        return Rows(
-            A, -self.gain * h, np.full(len(h), np.inf), h, np.full(len(h), self.min_distance)
-        )
+        return Rows(A, -self.gain * h, self._inf, h, self._mins)
 
 
 @numba.njit(cache=True)
@@ -307,6 +308,8 @@ class SelfCollisions(Task):
         ]
         self._mins = np.concatenate([seg[:, 3]] + [d for *_, d in self._boxes])
         self._inf = np.full(len(self._mins), np.inf)
+        self._mins.setflags(write=False)
+        self._inf.setflags(write=False)
 
     def rows(self, state, inputs):
         P, J = state.p_W, state.J_W

@@ -256,7 +256,7 @@ class BunchAttachments(LeafSystem):
                 forces += (on_bunch, on_tool)
         for side in SIDES:
             push = self._pushes[side].Eval(context)
-            if push.any():
+            if np.count_nonzero(push):
                 applied = self._push_applied[side]
                 applied.F_Bq_W = SpatialForce(push[3:], push[:3])
                 forces.append(applied)

@@ -185,6 +185,7 @@ class HarvestFSM(LeafSystem):
         self._detections_id = self.DeclareVectorInputPort("detections_request_id", 1)
         self._contact = {s: self.DeclareVectorInputPort(f"contact_{s}", 1) for s in SIDES}
         self._state = self.DeclareAbstractState(AbstractValue.Make(_State()))
+        self._slot = int(self._state)  # the plain int, for the hot accessors
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
         # Every output but the head command is a function of the state alone: declared so,
@@ -256,7 +257,7 @@ class HarvestFSM(LeafSystem):
 
     # -- helpers --------------------------------------------------------------------------
     def _get(self, context) -> _State:
-        return context.get_abstract_state(int(self._state)).get_value()
+        return context.get_abstract_state(self._slot).get_value()
 
     def _calc_request(self, context, out):
         s = self._get(context)
@@ -348,7 +349,7 @@ class HarvestFSM(LeafSystem):
             s = self._move(s, side, [], from_measured=True)
         s = self._request_perception(dataclasses.replace(s, waiting_id=0))
         s = self._enter(s, context.get_time(), Phase.DETECT_HEAD)
-        state.get_mutable_abstract_state(int(self._state)).set_value(s)
+        state.get_mutable_abstract_state(self._slot).set_value(s)
 
     def _heading(self, context) -> float:
         """Yaw of the torso (base yaw + torso yaw) in W [rad]."""
@@ -368,7 +369,7 @@ class HarvestFSM(LeafSystem):
         if s.gaze_yaw is None:
             s = dataclasses.replace(s, gaze_yaw=self._heading(context))
         s = self._step(context, s, t)
-        state.get_mutable_abstract_state(int(self._state)).set_value(s)
+        state.get_mutable_abstract_state(self._slot).set_value(s)
 
     def _step(self, context, s: _State, t: float) -> _State:
         c = self._config

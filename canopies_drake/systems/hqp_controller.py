@@ -165,7 +165,7 @@ class HQPControllerSystem(LeafSystem):
             # hardware, the first state message arrives after initialization). Stay still.
             return
         if self._admittance is not None:
-            mode = self._mode.Eval(context)
+            mode = self._mode.Eval(context).tolist()  # Python floats: round() is cheap
             for i, side in enumerate(SIDES):
                 if side in self._admittance.sides:
                     guided = int(round(mode[i])) == GUIDED

@@ -256,7 +256,7 @@ class HumanOperator(LeafSystem):
     def _read_request(self, context) -> tuple[bool, int]:
         if not self._help.HasValue(context):
             return False, -1
-        requested, side = self._help.Eval(context)
+        requested, side = self._help.Eval(context).tolist()
         if requested < 0.5:
             return False, -1
         index = int(round(side))
@@ -295,11 +295,12 @@ class HumanOperator(LeafSystem):
         v = np.zeros(3) if v is None else v
         e = (self._target[side].Eval(context) if target is None else target) - p
         f = cfg.stiffness * e - cfg.damping * v
-        norm = np.linalg.norm(f)
+        # math.sqrt(x @ x): a third of np.linalg.norm's cost on a 3-vector, every update.
+        norm = math.sqrt(f @ f)
         if norm > cfg.max_force:
             f *= cfg.max_force / norm
-        distance = float(np.linalg.norm(e))
-        aligned = distance < cfg.tolerance and np.linalg.norm(v) < cfg.release_speed
+        distance = math.sqrt(e @ e)
+        aligned = distance < cfg.tolerance and math.sqrt(v @ v) < cfg.release_speed
         return f, distance, aligned
 
     def _update(self, context, discrete_state):
@@ -337,7 +338,7 @@ class HumanOperator(LeafSystem):
                 phase, t_phase = RELEASED, t
             else:
                 wrenches[side][:3] = f
-                force = float(np.linalg.norm(f))
+                force = math.sqrt(f @ f)
         for t_start, t_end, side, wrench, toward in self._push_wrenches:
             if t_start - _TIME_EPS <= t < t_end - _TIME_EPS:
                 if toward is None:

@@ -103,9 +103,10 @@ class TrajectoryGenerator(LeafSystem):
         self._limits = MotionLimits() if limits is None else limits
         self._limits.validate()
         identity = _ArmState(False, 0, 0, _hold(np.zeros(3), [1.0, 0.0, 0.0, 0.0], 0.0))
-        self._state, self._measured, self._goal = {}, {}, {}
+        self._state, self._slot, self._measured, self._goal = {}, {}, {}, {}
         for side in sides:
             self._state[side] = self.DeclareAbstractState(AbstractValue.Make(identity))
+            self._slot[side] = int(self._state[side])  # the plain int, for the hot accessors
             self._measured[side] = self.DeclareAbstractInputPort(
                 f"X_WE_measured_{side}", AbstractValue.Make(RigidTransform())
             )
@@ -147,7 +148,7 @@ class TrajectoryGenerator(LeafSystem):
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
 
     def _arm(self, context, side) -> _ArmState:
-        return context.get_abstract_state(int(self._state[side])).get_value()
+        return context.get_abstract_state(self._slot[side]).get_value()
 
     def _update(self, context, state):
         t = context.get_time()
@@ -181,7 +182,7 @@ class TrajectoryGenerator(LeafSystem):
                 except ValueError as error:
                     raise ValueError(f"goal_{side} request {request.request_id}: {error}") from None
                 arm = _ArmState(True, int(request.request_id), finished, trajectory)
-            state.get_mutable_abstract_state(int(self._state[side])).set_value(arm)
+            state.get_mutable_abstract_state(self._slot[side]).set_value(arm)
 
     def _evaluate(self, context, side):
         return self._arm(context, side).trajectory.evaluate(context.get_time())
