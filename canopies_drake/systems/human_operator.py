@@ -166,11 +166,11 @@ class HumanOperator(LeafSystem):
       restarts the sequence wait ``reaction_delay`` → guide → release. Dropping the request
       makes the operator let go at once (the FSM has taken the tool back). Unconnected: never.
     * ``X_WE_measured_{side}`` (abstract RigidTransform): the TCP pose; needed for the side being
-      guided. It is sampled for every connected side at every update while help is requested
-      and from one update before a push ``toward_W`` until its end (the velocity estimate
-      needs the previous sample), and not read otherwise; a side's first sample after a pause
-      has no velocity estimate (v = 0), e.g. the first guided update with ``reaction_delay``
-      0.
+      guided. A side's pose is sampled at every update while help is requested for it and
+      from one update before a push ``toward_W`` on it until the push ends (the velocity
+      estimate needs the previous sample), and not read otherwise; a side's first sample after
+      a pause has no velocity estimate (v = 0), e.g. the first guided update with
+      ``reaction_delay`` 0.
     * ``target_W_{side}`` (3, m): where the operator brings that tool; needed for the side
       being guided.
     * ``wrench_external_W_{side}`` (6): [f; τ] (N, N·m) in W, applied at the TCP: the guidance
@@ -264,13 +264,13 @@ class HumanOperator(LeafSystem):
             raise RuntimeError(f"help_request: side index must be 0 (left) or 1 (right): {side}")
         return True, index
 
-    def _sample_tcps(self, context, discrete_state, needed: bool) -> dict:
-        """{side: (p_WT, v_WT)} for connected sides; v is None on the first sample after a
-        pause. Not ``needed``: {} and the previous samples are forgotten."""
+    def _sample_tcps(self, context, discrete_state, needed: set) -> dict:
+        """{side: (p_WT, v_WT)} for the connected sides in ``needed``; v is None on the first
+        sample after a pause. The other sides' previous samples are forgotten."""
         t = context.get_time()
         tcps = {}
         for side in SIDES:
-            if not needed:
+            if side not in needed:
                 discrete_state.get_mutable_vector(self._previous[side]).SetAtIndex(3, math.nan)
                 continue
             if not self._measured[side].HasValue(context):
@@ -309,15 +309,14 @@ class HumanOperator(LeafSystem):
         mode = discrete_state.get_mutable_vector(self._mode).get_mutable_value()
         phase, side_index, t_phase, aligned_since, was_requested, was_side = mode
         requested, index = self._read_request(context)
-        tcps = self._sample_tcps(
-            context,
-            discrete_state,
-            requested
-            or any(
-                toward is not None and t_start - self._period - _TIME_EPS <= t < t_end - _TIME_EPS
-                for t_start, t_end, _, _, toward in self._push_wrenches
-            ),
-        )
+        needed = {
+            side
+            for t_start, t_end, side, _, toward in self._push_wrenches
+            if toward is not None and t_start - self._period - _TIME_EPS <= t < t_end - _TIME_EPS
+        }
+        if requested:
+            needed.add(SIDES[index])
+        tcps = self._sample_tcps(context, discrete_state, needed)
         if requested and (was_requested < 0.5 or index != int(was_side)):
             phase, side_index, t_phase = WAITING, index, t
         elif not requested:
