@@ -121,7 +121,9 @@ def _add_logging(builder, scenario, S, ctrl, ee, trajectory, filters, operator, 
         **extra,
     }
     for s in SIDES:
-        logs[f"wrench_S_{s}"] = S.GetOutputPort(f"wrench_S_{s}")
+        # The raw reading as the filter sampled it (the station's port, read after a step,
+        # would already hold the next sample's noise).
+        logs[f"wrench_S_{s}"] = filters[s].GetOutputPort("wrench_S_sampled")
         logs[f"wrench_W_external_{s}"] = filters[s].GetOutputPort("wrench_W_external")
         logs[f"contact_{s}"] = filters[s].GetOutputPort("contact")
         logs[f"pose_measured_{s}"] = ee.GetOutputPort(f"pose_measured_{s}")

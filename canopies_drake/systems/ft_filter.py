@@ -120,6 +120,7 @@ class WristFTFilter(LeafSystem):
         - wrench_W_external        # 6: h_ext [f; τ] on the tool, in W about the TCP (0: no contact)
         - contact                  # 1: 1 in contact, else 0
         - wrench_S_compensated     # 6: filtered compensated [f; τ] in S about S (before gating)
+        - wrench_S_sampled         # 6: the raw reading the last update used
 
     ``payload`` is the identified payload (:func:`identify_payload_in_simulation` or
     :func:`canopies_drake.ft_filter.identify_payload`), ``thresholds`` the detector's
@@ -158,10 +159,14 @@ class WristFTFilter(LeafSystem):
         # h_ext and the contact flag, each its own group so that its port reads the state.
         self._h = self.DeclareDiscreteState(6)
         self._contact = self.DeclareDiscreteState(1)
+        # The raw reading each update used: logging it records what the filter saw (the
+        # sensor's output between updates carries the next sample's noise already).
+        self._raw = self.DeclareDiscreteState(6)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self.DeclareStateOutputPort("wrench_W_external", self._h)
         self.DeclareStateOutputPort("contact", self._contact)
+        self.DeclareStateOutputPort("wrench_S_sampled", self._raw)
         self.DeclareVectorOutputPort(
             "wrench_S_compensated",
             6,
@@ -199,7 +204,9 @@ class WristFTFilter(LeafSystem):
         if not np.isnan(mass) and mass != 0:  # NaN: weighed later, from the identified payload
             payload = add_point_mass(payload, mass, p_S)
             state[_PAYLOAD][14], state[_PAYLOAD][15:18] = mass, p_S
-        compensated = payload.compensate(R_WS, self._wrench.Eval(context))
+        wrench = self._wrench.Eval(context)
+        discrete_state.get_mutable_value(self._raw)[:] = wrench
+        compensated = payload.compensate(R_WS, wrench)
         state[_LPF0:_DETECTOR0] = np.concatenate((compensated, compensated))
         state[_WARMUP] = self._warmup_samples
         state[_COMPENSATED0:_STATE_SIZE] = compensated
@@ -208,6 +215,7 @@ class WristFTFilter(LeafSystem):
 
     def _update(self, context, discrete_state):
         wrench = self._wrench.Eval(context)
+        discrete_state.get_mutable_value(self._raw)[:] = wrench
         X_WS = self._kinematics.X_WS(self._q.Eval(context))
         all_state = discrete_state.get_mutable_value(self._state)
         state = all_state[_PAYLOAD]

@@ -160,6 +160,24 @@ def test_compensated_wrench_is_zero_at_rest_in_poses_not_used_to_identify(
         assert not rig.last("wrench_W_external", 0.15).any()
 
 
+def test_the_sampled_reading_is_the_one_the_last_update_used(robot, payload, thresholds):
+    """``wrench_S_sampled`` (what a run folder logs as the raw reading) is the station's
+    reading at the filter's last update; the station's port has moved on to the next noise
+    sample since."""
+    rig = Rig(robot, payload, thresholds, scenario())
+    rig.advance(0.5)
+    sampled = rig.filter.GetOutputPort("wrench_S_sampled").Eval(
+        rig.filter.GetMyContextFromRoot(rig.context)
+    )
+    port = rig.station.diagram.GetOutputPort(f"wrench_S_{SIDE}")
+    now = port.Eval(rig.station.diagram.GetMyContextFromRoot(rig.context)).copy()
+    at_update = rig.context.Clone()
+    at_update.SetTime(rig.context.get_time() - PERIOD)  # updates at the current time are due
+    then = port.Eval(rig.station.diagram.GetMyContextFromRoot(at_update))
+    np.testing.assert_array_equal(sampled, then)
+    assert not np.array_equal(sampled, now)
+
+
 def test_noise_is_not_contact_and_a_5_newton_push_is_measured_in_world(robot, payload, thresholds):
     rig = Rig(robot, payload, thresholds, scenario())
     rig.advance(3.0)
