@@ -47,8 +47,8 @@ GRIP_OPEN = 0.5
 CUT_CLOSED = 0.9
 #: How often cuts, grasps and releases are detected [s]; the jaws take ~0.1 s to close.
 DETECTION_PERIOD = 0.01
-# Per bunch: on_vine (1/0), held_by (0 none, 1 left, 2 right), R_TP at the grasp (w, x, y, z).
-_STATE_PER_BUNCH = 6
+# Discrete state: per bunch [on_vine (1/0), held_by (0 none, 1 left, 2 right)] (the
+# bunch_status output as is) and, in a group of its own, R_TP at the grasp (w, x, y, z).
 
 
 class BunchAttachments(LeafSystem):
@@ -127,8 +127,8 @@ class BunchAttachments(LeafSystem):
         }
         self._push_applied = {side: _applied(tool_bodies[side], self._p_BT[side]) for side in SIDES}
         n = len(bunches)
-        initial = np.tile([1.0, 0.0, 1.0, 0.0, 0.0, 0.0], n)
-        self._state = self.DeclareDiscreteState(BasicVector(initial))
+        self._status = self.DeclareDiscreteState(BasicVector(np.tile([1.0, 0.0], n)))
+        self._grasp = self.DeclareDiscreteState(BasicVector(np.tile([1.0, 0.0, 0.0, 0.0], n)))
         self._prev_closed = self.DeclareDiscreteState(BasicVector(np.zeros(2)))
         self._plant_state = self.DeclareVectorInputPort("plant_state", plant.num_multibody_states())
         self._pushes = {
@@ -141,9 +141,7 @@ class BunchAttachments(LeafSystem):
             lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
             self._calc_forces,
         )
-        self.DeclareVectorOutputPort(
-            "bunch_status", 2 * n, self._calc_status, {self.discrete_state_ticket(self._state)}
-        )
+        self.DeclareStateOutputPort("bunch_status", self._status)
 
     def _closures(self, x):
         grip = {s: 1.0 - x[self._finger_q[s]] / FINGER_STROKE for s in SIDES}
@@ -173,7 +171,8 @@ class BunchAttachments(LeafSystem):
     def _update(self, context, discrete_state):
         x = self._plant_state.Eval(context)
         grip, cut = self._closures(x)
-        state = discrete_state.get_mutable_value(self._state)
+        status = discrete_state.get_mutable_value(self._status)
+        grasp = discrete_state.get_mutable_value(self._grasp)
         prev = discrete_state.get_mutable_value(self._prev_closed)
         closing = {}
         for i, side in enumerate(SIDES):
@@ -189,7 +188,7 @@ class BunchAttachments(LeafSystem):
             R_WB, p_WB = self._tool(side)
             tcps[side] = (R_WB @ self._R_BT[side], p_WB + R_WB @ self._p_BT[side])
         for k in range(len(self._bunch_bodies)):
-            s = state[k * _STATE_PER_BUNCH : (k + 1) * _STATE_PER_BUNCH]
+            s = status[2 * k : 2 * k + 2]  # views: writing them writes the state
             if active:
                 R_WP, p_WP = self._bunch_pose(x, k)
                 p_WG = p_WP + R_WP @ P_PG
@@ -201,21 +200,19 @@ class BunchAttachments(LeafSystem):
                         s[0] = 0.0
                     if near and closing[side] and s[1] == 0:
                         s[1] = i + 1
-                        s[2:6] = RotationMatrix(R_WT.T @ R_WP).ToQuaternion().wxyz()
+                        grasp[4 * k : 4 * k + 4] = (
+                            RotationMatrix(R_WT.T @ R_WP).ToQuaternion().wxyz()
+                        )
                 if s[1] == i + 1 and grip[side] < GRIP_OPEN:
                     s[1] = 0
 
-    def _calc_status(self, context, output):
-        s = context.get_discrete_state(self._state).value().reshape(-1, _STATE_PER_BUNCH)
-        output.SetFromVector(s[:, :2].ravel())
-
     def _calc_forces(self, context, output):
         x = self._plant_state.Eval(context)
-        state = context.get_discrete_state(self._state).value().reshape(-1, _STATE_PER_BUNCH)
+        status = context.get_discrete_state(self._status).value()
         # The applied forces are made once (body and point set); a step sets their wrenches.
         forces = []
         for k in range(len(self._bunch_bodies)):
-            on_vine, held = state[k, 0] > 0.5, int(state[k, 1])
+            on_vine, held = status[2 * k] > 0.5, int(status[2 * k + 1])
             if on_vine:  # upright, where it grew
                 applied = self._vine_applied[k]
                 applied.F_Bq_W = SpatialForce(
@@ -239,7 +236,7 @@ class BunchAttachments(LeafSystem):
                     self._iq[k],
                     self._iv[k],
                     self._p_PC[k],
-                    state[k, 2:6],
+                    context.get_discrete_state(self._grasp).value()[4 * k : 4 * k + 4],
                     R_WB,
                     p_WB,
                     w_WB,

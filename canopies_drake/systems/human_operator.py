@@ -229,20 +229,10 @@ class HumanOperator(LeafSystem):
                 f"X_WE_measured_{side}", AbstractValue.Make(RigidTransform())
             )
             self._target[side] = self.DeclareVectorInputPort(f"target_W_{side}", 3)
+        # State output ports: read in C++, no Python call per evaluation.
         for side in SIDES:
-            group = self._wrench[side]
-            self.DeclareVectorOutputPort(
-                f"wrench_external_W_{side}",
-                6,
-                lambda c, out, g=group: out.SetFromVector(c.get_discrete_state(g).value()),
-                {self.discrete_state_ticket(group)},
-            )
-        self.DeclareVectorOutputPort(
-            "operator_state",
-            4,
-            lambda c, out: out.SetFromVector(c.get_discrete_state(self._report).value()),
-            {self.discrete_state_ticket(self._report)},
-        )
+            self.DeclareStateOutputPort(f"wrench_external_W_{side}", self._wrench[side])
+        self.DeclareStateOutputPort("operator_state", self._report)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
 
     @property
