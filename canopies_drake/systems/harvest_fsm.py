@@ -71,6 +71,7 @@ from pydrake.systems.framework import LeafSystem
 from canopies_drake.hqp.tasks import rotation_to_quaternion
 from canopies_drake.joint_order import SIDES
 from canopies_drake.scenarios import HarvestConfig
+from canopies_drake.systems import SharedWhenCopied
 from canopies_drake.systems.perception import Detection, PerceptionRequest
 from canopies_drake.trajectory import TrajectoryRequest
 
@@ -116,7 +117,7 @@ class Event:
 
 
 @dataclass(frozen=True)
-class _State:
+class _State(SharedWhenCopied):
     """The machine's abstract state. It is replaced, never mutated, and owns its arrays (none
     is a view of an input's value), so a copy of it is the state itself: that spares Drake a
     deep copy of the growing event log at every update."""
@@ -139,12 +140,6 @@ class _State:
     finished: tuple = ()  # bunches harvested or given up
     events: tuple = ()
     gaze_yaw: float | None = None  # base + torso yaw at the first update [rad] (Gaze)
-
-    def __copy__(self):
-        return self
-
-    def __deepcopy__(self, memo):
-        return self
 
 
 def approach_pose(p_target: np.ndarray, p_torso: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

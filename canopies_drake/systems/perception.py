@@ -63,6 +63,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageLabel16I, RgbdSensor
 
 from canopies_drake.station.vineyard import BERRY_RADII, P_PG, PEDUNCLE_LENGTH
+from canopies_drake.systems import SharedWhenCopied
 
 __all__ = [
     "CAMERAS",
@@ -563,7 +564,7 @@ def detect_bunches(
 
 
 @dataclass(frozen=True)
-class _State:
+class _State(SharedWhenCopied):
     """The request/latency pipeline: last request taken, the run in flight, the published one.
 
     Replaced, never mutated, and its detections are frozen (read-only arrays), so a copy is the
@@ -576,12 +577,6 @@ class _State:
     release_time: float = math.inf
     published: tuple = ()
     published_id: int = 0
-
-    def __copy__(self):
-        return self
-
-    def __deepcopy__(self, memo):
-        return self
 
 
 class _RequestPipeline(LeafSystem):

@@ -12,13 +12,14 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from canopies_drake.joint_order import SIDES
+from canopies_drake.systems import SharedWhenCopied
 from canopies_drake.trajectory import MotionLimits, PoseTrajectory, TrajectoryRequest
 
 __all__ = ["TrajectoryGenerator", "TrajectoryRequest", "MotionLimits"]
 
 
 @dataclass(frozen=True)
-class _ArmState:
+class _ArmState(SharedWhenCopied):
     """One arm's abstract state; replaced, never mutated, so contexts stay independent while
     sharing it: a copy is the state itself, which spares Drake a deep copy of the trajectory at
     every update. Its trajectory owns its arrays (PoseTrajectory copies what it is given)."""
@@ -27,12 +28,6 @@ class _ArmState:
     request_id: int  # the request being executed (0: none yet)
     finished_id: int  # the last request whose trajectory was completed before this one
     trajectory: PoseTrajectory
-
-    def __copy__(self):
-        return self
-
-    def __deepcopy__(self, memo):
-        return self
 
 
 def _hold(p, quat, t) -> PoseTrajectory:
