@@ -9,7 +9,9 @@ missing side). Level ``i`` is the QP
                    lower_i <= A_i qd + w_i  <= upper_i
 
 where ``w_k*`` is the optimal slack of level ``k``, fixed once level ``k`` is solved. Here
-``Q_i = damping * I`` for every level and ``Q_wi = diag(slack_weight_i)`` (identity by default).
+``Q_i = damping * I + diag(cost_i)`` (``Level.cost``, zero by default: a level's own joint-velocity
+regularisation, which binds no level below, since only its slack is fixed) and
+``Q_wi = diag(slack_weight_i)`` (identity by default).
 For a given ``qd`` the best slack is ``w_i = clip(A_i qd, lower_i, upper_i) - A_i qd``, so each
 level minimises its weighted squared distance to its feasible band while every level above keeps
 exactly the violation it was left with. The command is the ``qd`` of the last level.
@@ -26,6 +28,8 @@ Robustness measures, and why:
   both sides, and the equality rows of a level that was not met become a ``±tolerance`` band. The
   equality rows of a met level stay exact equalities (they are consistent by construction). A
   lower level may therefore spend up to ``tolerance`` of a higher level's rows.
+* A level whose rows have no finite bound at all (``Level.unbounded``: a speed cap on tools
+  nobody guides) is met by any ``qd``: it is skipped, and nothing of it reaches the levels below.
 * Box rows (:meth:`Level.box`, or any rows that each select one joint) are fixed as simple
   bounds on ``qd``, always widened by ``tolerance`` so that bounds merged from several rows
   cannot cross by round-off. A box level under simple bounds only (the joint limits at the top)
@@ -43,21 +47,36 @@ Robustness measures, and why:
   ``(lower + upper) / 2``. Clamped rows are reported in ``HQPSolution.clamped_rows``.
 * The damping keeps every level's Hessian positive definite (daqp needs it) and selects the
   minimum-norm ``qd`` in whatever freedom all the levels leave, as null-space projection does.
-* daqp (an active-set method) now and then calls a degenerate but feasible level infeasible.
-  Such a level is retried cold, then in two other formulations, then with Clarabel (see
-  ``_DaqpBackend``). On random, deliberately degenerate hierarchies ~1 cascade in 150 needed a
-  retry and ~1 in 400 to 2000 reached Clarabel (~ms); the paper-shaped control loop of
-  ``bench/hqp_scaling.py`` needed none in 3000 ticks. Only if all of them fail, or a result is not
-  finite, is the command zero with ``HQPStatus.SOLVER_FAILURE``: stopping is the safe fallback,
-  a NaN command never is.
+* No backend output is used unchecked: it must be finite and lie within the simple bounds and
+  fixed rows it was solved under (and, with slack variables, its own rows up to the slack it
+  reports), allowing ``10 tolerance``, times the row's norm where that exceeds 1 (the same
+  distance in ``qd`` for a row of any scale). A result that fails, a failed solve and an
+  exception raised by daqp or Drake all send the level down the fallback chain of
+  ``_DaqpBackend`` (hard rows warm, then cold; slack variables; slack variables with a proximal
+  term; Clarabel), with the reasons in ``HQPSolution.message``; rejected outputs are counted in
+  ``solver_rejections``. daqp (an active-set method) now and then calls a degenerate but
+  feasible level infeasible: on random, deliberately degenerate hierarchies (4000 cascades, and
+  300 adversarial ones with rows of norm up to 1000) ~1 level solve in 90 needed a fallback and
+  none reached Clarabel (~ms). Only if all of them fail is the command zero with
+  ``HQPStatus.SOLVER_FAILURE``: stopping is the safe fallback, a NaN command never is.
 
-Backends: ``"daqp"`` (dual active set; one persistent ``daqp.Model`` per level position, updated
-and warm-started from the previous tick) and ``"drake_clarabel"`` (Drake ``MathematicalProgram``
-+ Clarabel interior point, rebuilt every call, ~ms; for cross-checks). The daqp backend solves
-over ``qd`` alone: the level's equality rows are folded into the cost (their slack is exactly
-``b - A qd``) and its inequality rows are daqp soft constraints whose penalty is the Eq. (10)
-slack term. The Clarabel backend states Eq. (10) literally, one slack variable per row, so the two
-are independent formulations of the same QP.
+Backends: ``"daqp"`` (dual active set; persistent ``daqp.Model`` per level position, updated and
+warm-started from the previous tick) and ``"drake_clarabel"`` (Drake ``MathematicalProgram`` +
+Clarabel interior point, rebuilt every call, ~ms; for cross-checks). The daqp backend solves a
+level over ``qd`` alone first: its equality rows are folded into the cost (their slack is exactly
+``b - A qd``) and its inequality rows are hard, so a met level leaves them zero slack (Eq. (10)
+with the damping would trade a damping-sized slack for a smaller ``|qd|``). If daqp calls that
+infeasible, the level's rows cannot all be met, and it is solved as Eq. (10) states it: a slack
+variable per row, ``x = [qd; w]``, every row hard, a diagonal Hessian. A level with both kinds
+of rows keeps the hard solution only if its multipliers show that Eq. (10) would give no
+inequality row more than ``tolerance`` of slack. The Clarabel backend states Eq. (10) literally,
+so the two are independent formulations of the same QP.
+
+daqp's soft-constraint mode (sense 8 with per-row weights) is never used: in daqp 0.11.0 it
+returned ``x`` up to 21 rad/s outside its own hard simple bounds with an exit flag >= 1, called
+feasible problems infeasible, and on one input corrupted the heap and aborted the process
+(``tests/hqp/data/daqp_soft_call_abort.npz``, which the tests replay in a subprocess). An abort
+cannot be caught, so that mode is avoided, not wrapped.
 """
 
 from __future__ import annotations
@@ -76,11 +95,11 @@ import numpy as np
 
 __all__ = ["HQPSolution", "HQPStatus", "HierarchicalQP", "Level", "LevelStatus"]
 
-# daqp's sense flags: 0 a plain inequality, 5 an equality, 8 a soft constraint.
+# daqp's sense flags: 0 a plain inequality, 5 an equality.
 #: Default ``damping`` of :class:`HierarchicalQP` (Q_i = damping I on every level).
 DEFAULT_DAMPING = 1e-6
 _EQUALITY = 5
-_SOFT = 8
+_INFEASIBLE = -1  # daqp exit flag
 
 
 @functools.lru_cache(maxsize=8)
@@ -167,6 +186,15 @@ def _bounds_summary(lower, upper):
 
 
 @numba.njit(cache=True)
+def _any_finite(a):
+    """Whether some entry of the 1-D array a is finite."""
+    for x in a:
+        if math.isfinite(x):
+            return True
+    return False
+
+
+@numba.njit(cache=True)
 def _all_finite(a):
     """Whether every entry of the 1-D array a is finite."""
     for x in a:
@@ -197,10 +225,13 @@ class Level:
     ``A`` is ``(m, n)``, ``lower``/``upper`` are ``(m,)``; ``±inf`` marks a missing side and
     ``lower[j] == upper[j]`` an equality row. ``lower > upper`` is accepted and clamped by the
     solver (module docstring). ``slack_weight`` is ``Q_w`` of Eq. (10): a positive scalar or one
-    weight per row. Treat a Level as immutable once built; build a new one every tick.
+    weight per row. ``cost`` (None or ``(n,)``, >= 0) adds ``diag(cost)`` to the level's ``Q_i``
+    (e.g. damped least squares on some joints). Treat a Level as immutable once built; build a
+    new one every tick.
 
     Raises ``ValueError`` naming the level on bad shapes, NaN, a non-finite ``A``, a row whose
-    lower bound is ``+inf`` or whose upper bound is ``-inf``, or a non-positive weight.
+    lower bound is ``+inf`` or whose upper bound is ``-inf``, a non-positive weight or a negative
+    or non-finite cost.
     """
 
     __slots__ = (
@@ -214,9 +245,19 @@ class Level:
         "box_index",
         "box_unique",
         "box_identity",
+        "cost",
+        "unbounded",
     )
 
-    def __init__(self, A, lower, upper, name: str = "", slack_weight: float | np.ndarray = 1.0):
+    def __init__(
+        self,
+        A,
+        lower,
+        upper,
+        name: str = "",
+        slack_weight: float | np.ndarray = 1.0,
+        cost: np.ndarray | None = None,
+    ):
         # A plain slotted class: this runs for every level of every tick, where a frozen
         # dataclass's per-field __setattr__ cost more than the checks themselves.
         A = np.asarray(A, dtype=float)
@@ -263,9 +304,20 @@ class Level:
                 raise ValueError(f"level {name!r}: slack_weight must be positive and finite")
             if not slack_weight.flags.writeable and len(_CHECKED_WEIGHTS) < 64:
                 _CHECKED_WEIGHTS[id(slack_weight)] = slack_weight
+        if cost is not None:
+            cost = np.asarray(cost, dtype=float)
+            if cost.shape != (A.shape[1],) or not (_all_finite(cost) and (cost >= 0).all()):
+                raise ValueError(
+                    f"level {name!r}: cost must be None or ({A.shape[1]},) finite and >= 0"
+                )
         self.A, self.lower, self.upper, self.slack_weight = A, lower, upper, slack_weight
+        self.cost = cost
         self.n_equalities = n_equalities
         self.has_crossed_bounds = bool(smallest_gap < 0.0)
+        # Rows without a finite bound (e.g. a speed cap on tools nobody guides) bind nothing.
+        self.unbounded = bool(
+            m and smallest_gap == math.inf and not (_any_finite(lower) or _any_finite(upper))
+        )
         self.box_index, self.box_identity, self.box_unique = box
 
     def __repr__(self) -> str:
@@ -447,20 +499,51 @@ def _slack(A, qd, lower, upper, identity, equalities, Aq, w):
     return w_sq
 
 
+@numba.njit(cache=True)
+def _fix_box(lower, upper, w, tol, index, L, U):
+    """Merge solved box rows into the simple bounds: ``L[j] = max(L[j], lower - w* - tol)``,
+    ``U[j] = min(U[j], upper - w* + tol)`` for each row's joint ``j = index[r]`` (may repeat)."""
+    for r in range(len(lower)):
+        j = index[r]
+        L[j] = max(L[j], lower[r] - w[r] - tol)
+        U[j] = min(U[j], upper[r] - w[r] + tol)
+
+
+@numba.njit(cache=True)
+def _fix_rows(lower, upper, w, Aq, tol, met, start, lo, up, sense):
+    """``lower - w* - tol <= A qd <= upper - w* + tol`` into ``lo``/``up`` from ``start`` on,
+    sense 0, except an equality row (for which ``lower - w*`` is ``A qd*`` itself): exact if
+    the level was ``met``, else the band ``A qd* ± tol``."""
+    for r in range(len(lower)):
+        k = start + r
+        if lower[r] == upper[r]:
+            if met:
+                lo[k] = Aq[r]
+                up[k] = Aq[r]
+                sense[k] = _EQUALITY
+                continue
+            lo[k] = Aq[r] - tol
+            up[k] = Aq[r] + tol
+        else:
+            lo[k] = lower[r] - w[r] - tol
+            up[k] = upper[r] - w[r] + tol
+        sense[k] = 0
+
+
 _NO_WEIGHTS = np.empty(0)
 _ALL_ROWS = np.empty(0, dtype=np.bool_)
 
 
 @numba.njit(cache=True)
-def _fold_equalities(A, b, weight, weights, eq, damping, H, f):
-    """H = damping I + 2 Aᵀ W A and f = −2 Aᵀ W b over the rows of ``eq`` (every row when it
-    is empty), W = ``weights`` per row or the scalar ``weight`` when ``weights`` is empty."""
+def _fold_equalities(A, b, weight, weights, eq, diagonal, H, f):
+    """H = diag(diagonal) + 2 Aᵀ W A and f = −2 Aᵀ W b over the rows of ``eq`` (every row when
+    it is empty), W = ``weights`` per row or the scalar ``weight`` when ``weights`` is empty."""
     m, n = A.shape
     for i in range(n):
         f[i] = 0.0
         for j in range(n):
             H[i, j] = 0.0
-        H[i, i] = damping
+        H[i, i] = diagonal[i]
     for r in range(m):
         if len(eq) and not eq[r]:
             continue
@@ -474,45 +557,220 @@ def _fold_equalities(A, b, weight, weights, eq, damping, H, f):
                 H[i, j] += a * A[r, j]
 
 
-def _soft_weights(model: daqp.Model, n_hard: int, weight, n_soft: int) -> None:
-    """Give the last ``n_soft`` constraints the Eq. (10) slack weight: daqp adds
-    ``s^2 / (2 rho)`` for a violation ``s`` in the problem's own scale, so ``rho = 1 / (2 W)``."""
-    rho = np.zeros(n_hard + n_soft)
-    rho[n_hard:] = 0.5 / weight
-    model.soft_weights(rho_l=rho, rho_u=rho)
+@numba.njit(cache=True)
+def _excess(x, n_bounds, A, rows, lower, upper, allowance):
+    """How far ``x`` lies outside the rows it was solved under beyond ``allowance``: 0 inside,
+    inf if anything is not finite. daqp's layout: ``lower``/``upper[:n_bounds]`` bound
+    ``x[:n_bounds]``, the next ``rows`` entries bound ``A[:rows] x``, whose allowance is scaled by
+    ``max(1, |A_r|)`` (the same distance in ``x`` for a row of any scale)."""
+    for v in x:
+        if not math.isfinite(v):
+            return math.inf
+    worst = 0.0
+    for i in range(n_bounds):
+        miss = max(lower[i] - x[i], x[i] - upper[i]) - allowance
+        if not miss <= worst:  # NaN included
+            worst = miss
+    for r in range(rows):
+        v = 0.0
+        for c in range(A.shape[1]):
+            v += A[r, c] * x[c]
+        miss = max(lower[n_bounds + r] - v, v - upper[n_bounds + r])
+        if not miss <= allowance:  # only then is the row's norm needed
+            norm_sq = 0.0
+            for c in range(A.shape[1]):
+                norm_sq += A[r, c] * A[r, c]
+            miss -= allowance * max(1.0, math.sqrt(norm_sq))
+            if not miss <= worst:
+                worst = miss
+    return math.inf if worst != worst else worst
 
 
-class _DaqpLevel:
-    """Persistent daqp model for one level position of the cascade, variables ``qd`` alone.
+class _Checked:
+    """The output check of the backends: a result that is not finite or lies outside the rows
+    it was solved under is rejected (and counted); the level goes on down its fallback chain."""
 
-    The level's equality rows enter the cost: their slack is exactly ``b - A qd``, so
-    ``H = damping I + 2 A_e^T W A_e`` and ``f = -2 A_e^T W b_e``; this costs nothing per row in
-    the active-set iterations. Its inequality rows are daqp soft constraints (``_soft_weights``),
-    the slack term of Eq. (10) without slack variables. The rows fixed above are hard.
-    """
+    def __init__(self, tolerance: float) -> None:
+        # 10x the fixed-row relaxation: well above daqp's primal tolerance (0.1 tolerance, in
+        # its own scaled units) and Clarabel's, far below any broken output worth catching.
+        self.allowance = 10.0 * tolerance
+        self.rejections = 0
 
-    def __init__(self, n: int, n_fixed: int, n_soft: int, damping: float, settings: dict):
-        self.shape = (n_fixed, n_soft)
-        self.H = damping * np.eye(n)
-        self.f = np.zeros(n)
-        self._damping_I = damping * np.eye(n)
-        self._folded = False
+    def check(self, x, n_bounds: int, A, rows: int, lower, upper) -> str:
+        """Why ``x`` is rejected (``_excess``), or "" if it is not."""
+        excess = _excess(x, n_bounds, A, rows, lower, upper, self.allowance)
+        if excess == 0.0:
+            return ""
+        self.rejections += 1
+        what = "not finite" if excess == math.inf else f"{excess:.3g} outside its rows"
+        return f"output rejected: {what}"
+
+
+class _Model:
+    """One persistent daqp model: updated in place and warm-started from its previous solve,
+    set up from scratch when there is none or the warm solve fails; every output checked."""
+
+    def __init__(self, settings: dict, checker: _Checked) -> None:
         self._settings = settings
+        self._checker = checker
         self._model: daqp.Model | None = None
         # Passing sense drops daqp's warm start, so it is passed only when it changed.
         self._sense_bytes = b""
-        self._weight_key: object = None
         self.setups = 0
 
-    def set_cost(self, A, b, weight, eq) -> bool:
-        """Fold the equality rows (``eq`` mask, or None for all of them) into H and f; return
-        whether H changed. ``A`` is None for a level without equality rows."""
+    def solve(self, H, H_changed: bool, f, A, lower, upper, sense, before_cold=None):
+        """``min 1/2 x^T H x + f^T x`` over daqp's rows, warm, else cold (``before_cold()``
+        first), but not after a warm solve that reports the rows infeasible: a cold one would
+        repeat the verdict, and the model stays to warm-start the next tick. Returns ``(x, lam,
+        error, infeasible)``: ``x`` None on failure, ``lam`` daqp's multipliers, ``infeasible``
+        whether daqp's last word was that the rows are infeasible."""
+        error = ""
+        if self._model is not None:
+            model, sense_bytes = self._model, sense.tobytes()
+            update = {
+                "H": H if H_changed else None,
+                "f": f,
+                # daqp cannot update an empty A; a model without rows keeps its empty one.
+                "A": A if A.shape[0] else None,
+                "bupper": upper,
+                "blower": lower,
+                "sense": sense if sense_bytes != self._sense_bytes else None,
+            }
+            self._sense_bytes = sense_bytes
+            x, lam, error, exitflag = self._attempt(
+                lambda: model.update(**update), model, A, lower, upper
+            )
+            if x is not None:
+                return x, lam, "", False
+            if exitflag == _INFEASIBLE:
+                return None, None, f"{error} (warm)", True
+            error += "; "
+        self._model = None
+        if before_cold is not None:
+            before_cold()
+        self.setups += 1
+        try:
+            model = daqp.Model()
+            model.settings = self._settings
+        except Exception as exc:
+            return None, None, f"{error}daqp raised {exc!r}", False
+        x, lam, cold_error, exitflag = self._attempt(
+            lambda: model.setup(H, f, A, upper, lower, sense)[0], model, A, lower, upper
+        )
+        if x is not None or exitflag == _INFEASIBLE:  # a clean verdict warm-starts next tick
+            self._model, self._sense_bytes = model, sense.tobytes()
+        return x, lam, error + cold_error, x is None and exitflag == _INFEASIBLE
+
+    def _attempt(self, prepare, model, A, lower, upper):
+        """``prepare()`` (an update or setup: its exit flag), a solve and the output check.
+        Returns ``(x, lam, error, exitflag)``; any daqp error is a failed attempt."""
+        try:
+            flag = prepare()
+            if flag < 0:
+                return None, None, f"daqp setup or update failed (exit flag {flag})", flag
+            x, _, exitflag, info = model.solve()
+        except Exception as exc:
+            return None, None, f"daqp raised {exc!r}", None
+        if exitflag == _INFEASIBLE:
+            return None, None, "infeasible (daqp exit flag -1)", exitflag
+        if exitflag < 1:
+            return None, None, f"daqp exit flag {exitflag}", exitflag
+        n_bounds, rows, allowance = lower.shape[0] - A.shape[0], A.shape[0], self._checker.allowance
+        if _excess(x, n_bounds, A, rows, lower, upper, allowance):
+            return None, None, self._checker.check(x, n_bounds, A, rows, lower, upper), exitflag
+        return x, info["lam"], "", exitflag
+
+
+class _SlackQP:
+    """Eq. (10) as written for one level: ``x = [qd; w]``, a slack per row, every row hard.
+
+    Cost ``curvature/2 |qd|^2 + f^T x + w^T W w`` (``f`` is zero but for proximal terms) under
+    the stack's simple bounds on ``qd``, its fixed rows and ``lower <= A qd + w <= upper``. The
+    Hessian is diagonal and constant, which daqp applies at no cost (equality rows folded into
+    it would make it dense: ~10x slower updates at 70 rows). Arrays and model are kept, so a
+    level that stays unmeetable is solved warm.
+    """
+
+    def __init__(self, n, n_fixed, m, curvature, settings, checker: _Checked) -> None:
+        self.shape = (n_fixed, m)
+        self.H = np.zeros((n + m, n + m))
+        self.curvature = curvature
+        self.H[range(n), range(n)] = curvature
+        self.f = np.zeros(n + m)
+        self.A = np.zeros((n_fixed + m, n + m))
+        self.A[range(n_fixed, n_fixed + m), range(n, n + m)] = 1.0
+        self.lower = np.empty(n + n_fixed + m)
+        self.upper = np.empty(n + n_fixed + m)
+        self.sense = np.zeros(n + n_fixed + m, dtype=np.intc)
+        self.model = _Model(settings, checker)
+        self._weight_key: object = None
+
+    def solve(self, stack: _Stack, A, lower, upper, weight, cost=None):
+        """Copy this tick's rows in and solve (``_Model.solve``'s return); ``cost`` adds to
+        the curvature of ``qd``."""
+        (n_fixed, m), n = self.shape, self.H.shape[0] - self.shape[1]
+        self.A[:n_fixed, :n] = stack.A[:n_fixed]
+        self.A[n_fixed:, :n] = A
+        self.lower[: n + n_fixed] = stack.lower[: n + n_fixed]
+        self.lower[n + n_fixed :] = lower
+        self.upper[: n + n_fixed] = stack.upper[: n + n_fixed]
+        self.upper[n + n_fixed :] = upper
+        self.sense[: n + n_fixed] = stack.sense[: n + n_fixed]
+        key = (
+            weight if isinstance(weight, float) else weight.tobytes(),
+            None if cost is None else cost.tobytes(),
+        )
+        H_changed = key != self._weight_key
+        if H_changed:
+            self.H[range(n, n + m), range(n, n + m)] = 2.0 * np.broadcast_to(weight, (m,))
+            self.H[range(n), range(n)] = self.curvature + (0.0 if cost is None else cost)
+            self._weight_key = key
+        return self.model.solve(
+            self.H, H_changed, self.f, self.A, self.lower, self.upper, self.sense
+        )
+
+
+class _DaqpLevel:
+    """The persistent daqp models of one level position of the cascade.
+
+    ``hard`` solves over ``qd`` alone. The level's equality rows enter its cost: their slack
+    is exactly ``b - A qd``, so ``H = damping I + 2 A_e^T W A_e`` and ``f = -2 A_e^T W b_e``;
+    this costs nothing per row in the active-set iterations. Its inequality rows follow the
+    fixed rows as hard rows: a solution meets them, with zero slack. ``slack`` (made on first
+    need) is the level as a :class:`_SlackQP`, for when those rows cannot all be met.
+    """
+
+    def __init__(
+        self, n: int, n_fixed: int, n_ineq: int, damping: float, settings: dict, checker: _Checked
+    ):
+        self.shape = (n_fixed, n_ineq)
+        self.H = damping * np.eye(n)
+        self.f = np.zeros(n)
+        self._damping = damping
+        self._damping_diagonal = np.full(n, damping)
+        self._folded = False
+        self._cost_key: bytes | None = None
+        self._settings = settings
+        self._checker = checker
+        self.hard = _Model(settings, checker)
+        self.slack: _SlackQP | None = None
+
+    @property
+    def setups(self) -> int:
+        return self.hard.setups + (self.slack.model.setups if self.slack is not None else 0)
+
+    def set_cost(self, A, b, weight, eq, cost=None) -> bool:
+        """Fold the equality rows (``eq`` mask, or None for all of them) and the level's joint
+        cost (None: none) into H and f; return whether H changed. ``A`` is None for a level
+        without equality rows."""
+        diagonal = self._damping_diagonal if cost is None else self._damping + cost
         if A is None:
-            changed = self._folded
+            key = None if cost is None else cost.tobytes()
+            changed = self._folded or key != self._cost_key
             if changed:
-                self.H[...] = self._damping_I
+                self.H[...] = np.diag(diagonal)
                 self.f[...] = 0.0
-                self._folded = False
+                self._folded, self._cost_key = False, key
             return changed
         scalar = isinstance(weight, float)
         _fold_equalities(
@@ -521,89 +779,44 @@ class _DaqpLevel:
             weight if scalar else 1.0,
             _NO_WEIGHTS if scalar else weight,
             _ALL_ROWS if eq is None else eq,
-            self._damping_I[0, 0],
+            diagonal,
             self.H,
             self.f,
         )
-        self._folded = True
+        self._folded, self._cost_key = True, None
         return True
 
-    def solve(self, H_changed: bool, stack: _Stack, weight, qd_above: np.ndarray):
-        """Solve over the stack's fixed rows and the soft rows right after them.
-
-        ``weight`` is ``Q_w`` of the soft rows; ``qd_above`` the solution of the level above,
-        which satisfies the fixed rows up to the solver's tolerance. Returns ``(qd, error)``.
-        """
-        n = self.H.shape[0]
-        n_fixed, n_soft = self.shape
-        rows = n_fixed + n_soft
-        A, sense = stack.A[:rows], stack.sense[: n + rows]
-        lower, upper = stack.lower[: n + rows], stack.upper[: n + rows]
-        if self._model is not None:
-            sense_bytes = sense.tobytes()
-            flag = self._model.update(
-                H=self.H if H_changed else None,
-                f=self.f,
-                # daqp cannot update an empty A; a model without rows keeps its empty one.
-                A=A if rows else None,
-                bupper=upper,
-                blower=lower,
-                sense=sense if sense_bytes != self._sense_bytes else None,
-            )
-            self._sense_bytes = sense_bytes
-            if flag >= 0:
-                self._set_soft_weights(weight)
-                x, _, exitflag, _ = self._model.solve()
-                if exitflag >= 1:
-                    return x, ""
-        # No model yet, or a failed warm solve. daqp measures its primal tolerance in its own
-        # scaled units, so qd_above may miss a fixed row by a few 1e-7 in row units and leave the
-        # rows (just) infeasible: widen them to contain it before setting up from scratch.
-        self._model = None
-        stack.contain(qd_above)
-        self.setups += 1
-        model = daqp.Model()
-        model.settings = self._settings
-        flag, _ = model.setup(self.H, self.f, A, upper, lower, sense)
-        if flag < 0:
-            return None, f"daqp setup failed (exit flag {flag})"
-        self._model, self._weight_key = model, None
-        self._set_soft_weights(weight)
-        x, _, exitflag, _ = model.solve()
-        if exitflag < 1:
-            self._model = None
-            return None, f"daqp exit flag {exitflag}"
-        self._sense_bytes = sense.tobytes()
-        return x, ""
-
-    def _set_soft_weights(self, weight) -> None:
-        if not self.shape[1]:
-            return
-        key = weight if isinstance(weight, float) else weight.tobytes()
-        if key != self._weight_key:
-            _soft_weights(self._model, self.H.shape[0] + self.shape[0], weight, self.shape[1])
-            self._weight_key = key
+    def solve_slack(self, stack: _Stack, level: Level, lower, upper):
+        """The level with a slack variable per row (``_SlackQP``), warm from the last time."""
+        shape = (self.shape[0], level.A.shape[0])
+        if self.slack is None or self.slack.shape != shape:
+            n = self.H.shape[0]
+            self.slack = _SlackQP(n, *shape, self._damping, self._settings, self._checker)
+        return self.slack.solve(stack, level.A, lower, upper, level.slack_weight, level.cost)
 
 
-class _DaqpBackend:
-    """daqp with one persistent model per level position, and fallbacks for its breakdowns.
+class _DaqpBackend(_Checked):
+    """daqp with persistent models per level position, and fallbacks for its breakdowns.
 
-    On degenerate stacks (more active fixed rows than joints) daqp sometimes reports a feasible
-    level infeasible. Each formulation below breaks down on different cases, so a failed level
-    is retried with the next: equalities folded into the cost (persistent, warm-started), then
-    cold; every row soft; explicit slack variables ``x = [qd; w]``; finally Clarabel.
+    A level is solved with its inequality rows hard (warm; cold if that fails). If daqp calls
+    that infeasible, the level's rows cannot all be met, and its ``_SlackQP`` solves it (warm
+    too). On degenerate stacks (more active fixed rows than joints) daqp sometimes calls a
+    feasible level infeasible, or breaks down; the chain then goes on to the slack QP with a
+    proximal term (``_solve_proximal``), then Clarabel. Each output is checked before use.
     """
 
     def __init__(self, n: int, damping: float, tolerance: float) -> None:
+        super().__init__(tolerance)
         self._n = n
         self._damping = damping
+        self._tolerance = tolerance
         # The primal tolerance stays below the fixed-row relaxation, so that a level's solution
         # lies inside the relaxed rows handed to the next level. refactor_tol below daqp's 1e-9
         # default sent fewer degenerate levels down the fallback chain.
         self._settings = {"primal_tol": 0.1 * tolerance, "iter_limit": 2000, "refactor_tol": 1e-12}
         self._levels: list[_DaqpLevel | None] = []
         # Built up front: importing pydrake takes ~1 s, far too long for a control tick.
-        self._last_resort = _ClarabelBackend(n, damping)
+        self._last_resort = _ClarabelBackend(n, damping, tolerance, checker=self)
         self.fallbacks = 0
 
     @property
@@ -612,98 +825,107 @@ class _DaqpBackend:
 
     def solve_level(self, i, stack, level, lower, upper, n_eq, qd_above):
         n, n_fixed, m = self._n, stack.rows, level.A.shape[0]
-        if level.box_unique and not n_fixed:
-            return self._solve_box(stack, level, lower, upper), ""
-        n_soft = m - n_eq
+        errors = []
+        if level.box_unique and not n_fixed and level.cost is None:
+            qd = self._solve_box(stack, level, lower, upper)
+            if not _excess(qd, n, stack.A, 0, stack.lower, stack.upper, self.allowance):
+                return qd, ""
+            errors.append(f"closed form: {self.check(qd, n, stack.A, 0, stack.lower, stack.upper)}")
+        n_ineq = m - n_eq
         if i >= len(self._levels):
             self._levels.extend([None] * (i + 1 - len(self._levels)))
         ws = self._levels[i]
-        if ws is None or ws.shape != (n_fixed, n_soft):
-            ws = self._levels[i] = _DaqpLevel(n, n_fixed, n_soft, self._damping, self._settings)
-        weight = level.slack_weight
-        if n_soft == m:
-            H_changed = ws.set_cost(None, None, weight, None)
-            self._write_soft(stack, level.A, lower, upper)
-            stack.scratch_A = level.A
-        elif n_soft == 0:
-            H_changed = ws.set_cost(level.A, lower, weight, None)
-        else:
+        if ws is None or ws.shape != (n_fixed, n_ineq):
+            ws = self._levels[i] = _DaqpLevel(
+                n, n_fixed, n_ineq, self._damping, self._settings, self
+            )
+        weight, A_in, lower_in, upper_in, eq = level.slack_weight, level.A, lower, upper, None
+        if n_eq and n_ineq:
             eq = lower == upper
-            H_changed = ws.set_cost(level.A, lower, weight, eq)
-            self._write_soft(stack, level.A[~eq], lower[~eq], upper[~eq])
+            A_in, lower_in, upper_in = level.A[~eq], lower[~eq], upper[~eq]
             weight = weight if isinstance(weight, float) else weight[~eq]
-        x, error = ws.solve(H_changed, stack, weight, qd_above)
+        H_changed = ws.set_cost(
+            level.A if n_eq else None, lower, level.slack_weight, eq, level.cost
+        )
+        rows = n_fixed + n_ineq
+        if n_ineq:  # the inequality rows, hard, into the stack's scratch rows
+            stack.A[n_fixed:rows] = A_in
+            stack.lower[n + n_fixed : n + rows] = lower_in
+            stack.upper[n + n_fixed : n + rows] = upper_in
+            stack.sense[n + n_fixed : n + rows] = 0
+            if n_ineq == m:
+                stack.scratch_A = level.A
+        # daqp measures its primal tolerance in its own scaled units, so qd_above may miss a
+        # fixed row by a few 1e-7 in row units and leave the rows (just) infeasible: a cold
+        # start widens them to contain it first.
+        qd, lam, error, infeasible = ws.hard.solve(
+            ws.H,
+            H_changed,
+            ws.f,
+            stack.A[:rows],
+            stack.lower[: n + rows],
+            stack.upper[: n + rows],
+            stack.sense[: n + rows],
+            lambda: stack.contain(qd_above),
+        )
+        if qd is not None:
+            # With equality rows too, the hard solution is the Eq. (10) optimum only if they do
+            # not pull on the inequality rows: slack s_r on row r would lower the cost at the
+            # rate |lam_r| - 2 W_r s_r, so Eq. (10) gives it about |lam_r| / (2 W_r).
+            if (
+                not (n_eq and n_ineq)
+                or (np.abs(lam[n + n_fixed :]) <= 2.0 * self._tolerance * weight).all()
+            ):
+                return qd, "; ".join([*errors, "solved by daqp"]) if errors else ""
+            error, infeasible = "equality rows pull on the hard rows", True
+        errors.append(error)
+        stack.contain(qd_above)  # fixed rows qd_above just misses leave no formulation feasible
+        x, _, error, _ = ws.solve_slack(stack, level, lower, upper)
         if x is not None:
-            return x, ""
+            if infeasible and n_ineq and len(errors) == 1:  # an unmeetable level's own path
+                return x[:n], ""
+            self.fallbacks += 1
+            return x[:n], f"{'; '.join(errors)}; solved with slack variables"
+        errors.append(f"slack variables: {error}")
         self.fallbacks += 1
-        x, error_soft = self._solve_all_soft(stack, level, lower, upper)
-        if x is not None:
-            return x, f"{error}; solved with every row soft"
-        x, error_slack = self._solve_with_slack_variables(stack, level, lower, upper)
-        if x is not None:
-            return x, f"{error}; {error_soft}; solved with slack variables"
+        qd, error = self._solve_proximal(stack, level, lower, upper)
+        if qd is not None:
+            return qd, f"{'; '.join(errors)}; solved with slack variables and a proximal term"
+        errors.append(f"slack variables and a proximal term: {error}")
         # Rare (module docstring); an interior-point solve of the same QP costs milliseconds
         # but does not break down on degenerate stacks.
-        x, error_clarabel = self._last_resort.solve_level(
-            i, stack, level, lower, upper, n_eq, qd_above
-        )
-        if x is not None:
-            return x, f"{error}; {error_soft}; {error_slack}; solved by Clarabel"
-        return None, f"{error}; {error_soft}; {error_slack}; {error_clarabel}"
+        qd, error = self._last_resort.solve_level(i, stack, level, lower, upper, n_eq, qd_above)
+        if qd is not None:
+            return qd, f"{'; '.join(errors)}; solved by Clarabel"
+        errors.append(error)
+        return None, "; ".join(errors)
 
-    def _write_soft(self, stack: _Stack, A, lower, upper) -> None:
-        """Put soft rows into the stack's scratch space, right after the fixed rows."""
-        n, first, m = self._n, stack.rows, A.shape[0]
-        stack.A[first : first + m] = A
-        stack.lower[n + first : n + first + m] = lower
-        stack.upper[n + first : n + first + m] = upper
-        stack.sense[n + first : n + first + m] = _SOFT
+    def _solve_proximal(self, stack: _Stack, level: Level, lower, upper, steps: int = 10):
+        """The level's ``_SlackQP`` as proximal-point iterations.
 
-    def _solve_all_soft(self, stack: _Stack, level: Level, lower, upper):
-        """Every row soft, equalities included: H = damping I stays perfectly conditioned."""
-        n, n_fixed, m = self._n, stack.rows, level.A.shape[0]
-        self._write_soft(stack, level.A, lower, upper)
-        rows = n_fixed + m
-        model = daqp.Model()
-        model.settings = self._settings
-        flag, _ = model.setup(
-            self._damping * np.eye(n),
-            np.zeros(n),
-            stack.A[:rows],
-            stack.upper[: n + rows],
-            stack.lower[: n + rows],
-            stack.sense[: n + rows],
+        In daqp's normalised rows a slack's coefficient is about ``sqrt(damping / 2W) / |A_r|``,
+        and on degenerate stacks daqp then calls feasible levels infeasible. Each iteration adds
+        ``eps/2 |qd - qd_k|^2``, ``eps = 100 damping max(1, max_r |A_r|^2)``, centred on the last
+        iterate (the first on zero), and converges to the damped optimum; it stops when ``qd``
+        moves less than ``tolerance / 10``. Every iterate is feasible, so a failure after the
+        first returns the last (checked) one.
+        """
+        n = self._n
+        eps = (
+            100.0 * self._damping * max(1.0, float(np.max(np.einsum("ij,ij->i", level.A, level.A))))
         )
-        if flag < 0:
-            return None, f"every row soft: daqp setup failed (exit flag {flag})"
-        _soft_weights(model, n + n_fixed, level.slack_weight, m)
-        x, _, exitflag, _ = model.solve()
-        if exitflag < 1:
-            return None, f"every row soft: daqp exit flag {exitflag}"
-        return x, ""
-
-    def _solve_with_slack_variables(self, stack: _Stack, level: Level, lower, upper):
-        """Eq. (10) as written, with slack variables ``x = [qd; w]``."""
-        n, n_fixed, m = self._n, stack.rows, level.A.shape[0]
-        rows = n_fixed + m
-        H = np.zeros((n + m, n + m))
-        np.fill_diagonal(
-            H,
-            np.concatenate(
-                [np.full(n, self._damping), 2.0 * np.broadcast_to(level.slack_weight, (m,))]
-            ),
-        )
-        A = np.zeros((rows, n + m))
-        A[:n_fixed, :n] = stack.A[:n_fixed]
-        A[n_fixed:, :n] = level.A
-        A[n_fixed:, n:] = np.eye(m)
-        lower = np.concatenate([stack.lower[: n + n_fixed], lower])
-        upper = np.concatenate([stack.upper[: n + n_fixed], upper])
-        sense = np.concatenate([stack.sense[: n + n_fixed], np.zeros(m, dtype=np.intc)])
-        x, _, exitflag, _ = daqp.solve(H, np.zeros(n + m), A, upper, lower, sense, **self._settings)
-        if exitflag < 1:
-            return None, f"slack variables: daqp exit flag {exitflag}"
-        return x[:n], ""
+        qp = _SlackQP(n, stack.rows, level.A.shape[0], self._damping + eps, self._settings, self)
+        qd, error = None, ""
+        for _ in range(steps):
+            x, _, error, _ = qp.solve(stack, level.A, lower, upper, level.slack_weight, level.cost)
+            if x is None:
+                break
+            step = math.inf if qd is None else float(np.abs(x[:n] - qd).max())
+            qd = x[:n]
+            if step < 0.1 * self._tolerance:
+                break
+            qp.f[:n] = -eps * qd
+        return qd, error
 
     def _solve_box(self, stack: _Stack, level: Level, lower, upper) -> np.ndarray:
         """Closed form of a box level without repeated joints under simple bounds only.
@@ -727,13 +949,15 @@ class _DaqpBackend:
         return qd
 
 
-class _ClarabelBackend:
+class _ClarabelBackend(_Checked):
     """Eq. (10) literally, one slack variable per row, via Drake MathematicalProgram + Clarabel."""
 
     setups = 0
     fallbacks = 0
 
-    def __init__(self, n: int, damping: float) -> None:
+    def __init__(self, n: int, damping: float, tolerance: float, checker=None) -> None:
+        super().__init__(tolerance)
+        self._checker = checker or self  # whose counter a rejection goes to
         # Imported here so that merely importing this module does not load pydrake.
         from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
@@ -743,14 +967,22 @@ class _ClarabelBackend:
         self._solver = ClarabelSolver()
 
     def solve_level(self, i, stack, level, lower, upper, n_eq, qd_above):
+        if not _all_finite_2d(level.A):  # smuggled in after validation; Drake would abort
+            return None, "Clarabel: the level's A is not finite"
         try:
             prog, qd = self._program_for(stack, level, lower, upper)
             result = self._solver.Solve(prog)
-        except RuntimeError as error:  # Drake's errors on bad data, e.g. a NaN smuggled into A
-            return None, f"Clarabel raised: {error}"
-        if not result.is_success():
-            return None, f"Clarabel: {result.get_solution_result()}"
-        return result.GetSolution(qd), ""
+            if not result.is_success():
+                return None, f"Clarabel: {result.get_solution_result()}"
+            x = result.GetSolution(qd)
+        # Drake raises RuntimeError or ValueError on bad data, and pydrake turns a failed
+        # internal assertion into SystemExit: each is a failed attempt, not the caller's exit.
+        except (Exception, SystemExit) as exc:
+            return None, f"Clarabel raised: {exc}"
+        error = self._checker.check(x, self._n, stack.A, stack.rows, stack.lower, stack.upper)
+        if error:
+            return None, f"Clarabel: {error}"
+        return x, ""
 
     def _program_for(self, stack: _Stack, level: Level, lower, upper):
         n, m, rows = self._n, level.A.shape[0], stack.rows
@@ -758,7 +990,8 @@ class _ClarabelBackend:
         qd = prog.NewContinuousVariables(n, "qd")
         w = prog.NewContinuousVariables(m, "w")
         weight = np.broadcast_to(level.slack_weight, (m,))
-        hessian = np.diag(np.concatenate([np.full(n, self._damping), 2.0 * weight]))
+        joint = np.full(n, self._damping) + (0.0 if level.cost is None else level.cost)
+        hessian = np.diag(np.concatenate([joint, 2.0 * weight]))
         qd_w = np.concatenate([qd, w])
         prog.AddQuadraticCost(hessian, np.zeros(n + m), qd_w, is_convex=True)
         prog.AddBoundingBoxConstraint(stack.lower[:n], stack.upper[:n], qd)
@@ -832,21 +1065,31 @@ class HierarchicalQP:
         if backend == "daqp":
             self._backend = _DaqpBackend(n, self.damping, self.tolerance)
         elif backend == "drake_clarabel":
-            self._backend = _ClarabelBackend(n, self.damping)
+            self._backend = _ClarabelBackend(n, self.damping, self.tolerance)
         else:
             raise ValueError(f"backend must be 'daqp' or 'drake_clarabel', got {backend!r}")
         self._stack = _Stack(n, 0)
 
     @property
     def solver_setups(self) -> int:
-        """daqp model setups so far: first use of a level position, a change of its row counts,
-        and each cold restart after a failed warm solve (0 for the Clarabel backend)."""
+        """daqp model setups so far: first use of a level position (and of its slack model), a
+        change of its row counts, and each cold restart after a failed warm solve (0 for the
+        Clarabel backend)."""
         return self._backend.setups
 
     @property
     def solver_fallbacks(self) -> int:
-        """Level solves that needed a fallback formulation (0 for the Clarabel backend)."""
+        """Level solves that needed a fallback formulation: every one that went past the hard
+        rows (warm or cold), except to the slack model of a level whose own rows cannot all be
+        met, that level's normal formulation (0 for the Clarabel backend)."""
         return self._backend.fallbacks
+
+    @property
+    def solver_rejections(self) -> int:
+        """Backend outputs rejected by the output check (not finite, or outside the simple
+        bounds, fixed rows or own rows they were solved under); each sent its level on to the
+        next fallback."""
+        return self._backend.rejections
 
     def solve(self, levels: Sequence[Level]) -> HQPSolution:
         """Solve the cascade, highest priority first; raises ValueError if a level's n differs."""
@@ -875,6 +1118,12 @@ class HierarchicalQP:
             else:
                 lower, upper, clamped, n_eq = level.lower, level.upper, _NO_ROWS, level.n_equalities
             clamped_rows.append(clamped)
+            if level.unbounded:  # met by any qd; nothing to solve or to hand down
+                statuses.append(LevelStatus.MET)
+                slacks.append(np.zeros(m))
+                violations.append(0.0)
+                times.append(time.perf_counter() - start)
+                continue
             if m:
                 x, note = self._backend.solve_level(i, stack, level, lower, upper, n_eq, qd)
                 if x is None:
@@ -894,7 +1143,7 @@ class HierarchicalQP:
             slacks.append(w)
             violations.append(math.sqrt(w_sq))
             if i < last and m:
-                self._fix(stack, level, lower, upper, w, Aq, met, n_eq)
+                self._fix(stack, level, lower, upper, w, Aq, met)
             times.append(time.perf_counter() - start)
 
         if any(rows.size for rows in clamped_rows):
@@ -927,49 +1176,27 @@ class HierarchicalQP:
         upper[crossed] = value
         return lower, upper, np.flatnonzero(crossed), int(np.count_nonzero(lower == upper))
 
-    def _fix(self, stack: _Stack, level: Level, lower, upper, w, Aq, met: bool, n_eq: int):
+    def _fix(self, stack: _Stack, level: Level, lower, upper, w, Aq, met: bool):
         """Append a solved level to the stack as ``lower - w* <= A qd <= upper - w*``, with the
         relaxation of the module docstring."""
-        n, tol = self.n, self.tolerance
         if level.box_index is not None:
-            lo = lower - w
-            lo -= tol
-            up = upper - w
-            up += tol
-            if level.box_identity:
-                np.maximum(stack.lower[:n], lo, out=stack.lower[:n])
-                np.minimum(stack.upper[:n], up, out=stack.upper[:n])
-            else:  # ufunc.at, because a joint may repeat
-                np.maximum.at(stack.lower, level.box_index, lo)
-                np.minimum.at(stack.upper, level.box_index, up)
+            _fix_box(lower, upper, w, self.tolerance, level.box_index, stack.lower, stack.upper)
             return
-        m, first = level.A.shape[0], stack.rows
-        rows = slice(n + first, n + first + m)
+        n, m, first = self.n, level.A.shape[0], stack.rows
         if stack.scratch_A is not level.A:
             stack.A[first : first + m] = level.A
-        lo, up, sense = stack.lower[rows], stack.upper[rows], stack.sense[rows]
-        if n_eq == m:
-            # For an equality row lower - w* is A qd* itself.
-            if met:
-                lo[:] = Aq
-                up[:] = Aq
-                sense[:] = _EQUALITY
-            else:
-                np.subtract(Aq, tol, out=lo)
-                np.add(Aq, tol, out=up)
-                sense[:] = 0
-        else:
-            np.subtract(lower, w, out=lo)
-            np.subtract(upper, w, out=up)
-            lo -= tol
-            up += tol
-            if met and n_eq:
-                eq = lower == upper
-                lo[eq] = Aq[eq]
-                up[eq] = Aq[eq]
-                sense[:] = np.where(eq, _EQUALITY, 0)
-            else:
-                sense[:] = 0
+        _fix_rows(
+            lower,
+            upper,
+            w,
+            Aq,
+            self.tolerance,
+            met,
+            n + first,
+            stack.lower,
+            stack.upper,
+            stack.sense,
+        )
         stack.rows = first + m
         stack.scratch_A = None
 

@@ -1,5 +1,11 @@
 """The HQP cascade of Eq. (10) against independent references, and its robustness guarantees."""
 
+import ast
+import inspect
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
@@ -240,9 +246,6 @@ class FailingModel:
 
     def solve(self):
         return np.full(3, np.nan), np.nan, -1, {}
-
-    def soft_weights(self, **kwargs):
-        pass
 
 
 class FailingDaqp:
@@ -536,3 +539,353 @@ def test_level_structure_matches_a_direct_reading():
             Level(np.ones((len(lo), 3)), lo, up)
     with pytest.raises(ValueError, match="A contains"):
         Level(np.full((2, 3), np.inf)[:, ::2], [0.0, 0.0], [1.0, 1.0])
+
+
+# --- 6. no daqp soft mode; no backend output used unchecked ------------------------------------
+
+DATA = Path(__file__).parent / "data"
+
+# Run in a subprocess, so that a native abort fails the test instead of killing pytest. Feeds the
+# QP that made daqp 0.11's soft-constraint mode corrupt the heap and abort (captured from the old
+# every-row-soft fallback: 83 fixed rows, then an 18-row posture level weighted 1e6 and 1) through
+# the backend's own level solve, as equalities and as +-0.01 bands (the hard-then-slack path),
+# then a few cascades through HierarchicalQP, all with daqp behind a recorder.
+SOFT_MODE_SCRIPT = """
+import sys
+import numpy as np
+import daqp
+from pydrake.solvers import ClarabelSolver, MathematicalProgram
+from canopies_drake.hqp import HierarchicalQP, Level
+from canopies_drake.hqp import solver as S
+
+asked, senses = [], []
+
+class RecordingModel:
+    # daqp.Model (a Cython class) wrapped: records every attribute asked for and every sense.
+    def __init__(self):
+        object.__setattr__(self, "_model", daqp.Model())
+
+    def __getattr__(self, name):
+        asked.append(name)
+        attr = getattr(self._model, name)
+        if name not in ("setup", "update"):
+            return attr
+
+        def call(*args, **kwargs):
+            sense = args[5] if len(args) > 5 else kwargs.get("sense")
+            if sense is not None:
+                senses.append(np.array(sense))
+            return attr(*args, **kwargs)
+
+        return call
+
+    def __setattr__(self, name, value):
+        asked.append(name)
+        setattr(self._model, name, value)
+
+class RecordingDaqp:
+    def __getattr__(self, name):
+        asked.append("daqp." + name)
+        return RecordingModel if name == "Model" else getattr(daqp, name)
+
+S.daqp = RecordingDaqp()
+
+d = np.load(sys.argv[1])
+n, nf = int(d["n"]), int(d["n_fixed"])
+A, lo, up, w = d["A"], d["lo"], d["up"], d["w"]
+# The level above's command: any point of the fixed rows (the solver contains it when it
+# starts cold, so it must lie inside them).
+prog = MathematicalProgram()
+q = prog.NewContinuousVariables(n)
+prog.AddBoundingBoxConstraint(lo[:n], up[:n], q)
+prog.AddLinearConstraint(A[:nf], lo[n : n + nf], up[n : n + nf], q)
+prog.AddQuadraticCost(np.eye(n), np.zeros(n), q, is_convex=True)
+qd_above = ClarabelSolver().Solve(prog).GetSolution(q)
+
+def excess(qd):
+    # Beyond 1e-5 (10x the fixed-row relaxation), times the row norm for a row, as documented.
+    v = A[:nf] @ qd
+    rows = np.maximum(lo[n : n + nf] - v, v - up[n : n + nf])
+    rows -= 1e-5 * np.maximum(1.0, np.linalg.norm(A[:nf], axis=1))
+    return max(np.max(np.maximum(lo[:n] - qd, qd - up[:n])) - 1e-5, rows.max())
+
+b = lo[n + nf :]
+assert np.array_equal(b, up[n + nf :])  # the level is all equalities
+for lower, upper in ((b, b), (b - 0.01, b + 0.01)):
+    stack = S._Stack(n, A.shape[0])
+    stack.A[:nf] = A[:nf]
+    stack.lower[: n + nf], stack.upper[: n + nf] = lo[: n + nf], up[: n + nf]
+    stack.sense[: n + nf] = d["sense"][: n + nf]
+    stack.rows = nf
+    level = Level(A[nf:], lower, upper, "posture", slack_weight=w)
+    backend = S._DaqpBackend(n, float(d["damping"]), 10 * float(d["primal_tol"]))
+    qd, note = backend.solve_level(
+        3, stack, level, level.lower, level.upper, level.n_equalities, qd_above
+    )
+    assert qd is not None and np.isfinite(qd).all(), note
+    assert excess(qd) <= 0.0, (excess(qd), note)
+    print("level solved:", note or "hard rows")
+
+# Whole cascades, warm over ticks, with an unmeetable wall level (slack models) underneath.
+rng = np.random.default_rng(0)
+solver = HierarchicalQP(n)
+walls = rng.standard_normal((40, n))
+for tick in range(5):
+    levels = [
+        Level.box(n, -1.95, 1.95, "limits"),
+        Level(walls, np.full(40, -np.inf), rng.uniform(-3, 0.5, 40), "walls"),
+        Level.equality(rng.standard_normal((12, n)), rng.standard_normal(12), "admittance"),
+        Level.equality(np.eye(n), rng.standard_normal(n), "posture", slack_weight=w),
+    ]
+    assert solver.solve(levels).ok
+
+assert "soft_weights" not in asked, "the solver asked daqp for its soft-constraint mode"
+assert senses and all(set(np.unique(s)) <= {0, 5} for s in senses), "a sense other than 0, 5"
+assert {"setup", "update", "solve"} <= set(asked), sorted(set(asked))  # the recorder saw it all
+print("OK")
+"""
+
+
+def test_the_qp_that_aborted_daqp_soft_mode_is_solved_without_it():
+    result = subprocess.run(
+        [sys.executable, "-c", SOFT_MODE_SCRIPT, str(DATA / "daqp_soft_call_abort.npz")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, (result.returncode, result.stdout, result.stderr[-3000:])
+    assert result.stdout.strip().endswith("OK"), result.stdout
+
+
+def test_the_solver_code_never_names_daqp_soft_weights():
+    # Names, attributes and strings (a getattr) of the code; prose in docstrings does not count.
+    names = set()
+    for node in ast.walk(ast.parse(inspect.getsource(solver_module))):
+        if isinstance(node, ast.Attribute):
+            names.add(node.attr)
+        elif isinstance(node, ast.Name):
+            names.add(node.id)
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str):
+            names.add(node.value)
+    assert "daqp" in names and "soft_weights" not in names
+
+
+def corrupting_daqp(corrupt, primary_only: bool = True, n: int = 6):
+    """A stand-in for the daqp module: real models, except that each solve over ``qd`` alone
+    (the primary, hard formulation: ``n`` variables) reports success with
+    ``corrupt(x, upper_bounds)`` instead; with ``primary_only=False`` every model does."""
+    real = solver_module.daqp
+
+    class Model:
+        def __init__(self):
+            self._model, self._primary, self._upper = real.Model(), False, None
+
+        settings = property(
+            lambda self: self._model.settings,
+            lambda self, value: setattr(self._model, "settings", value),
+        )
+
+        def setup(self, H, f, A, bupper, blower, sense):
+            self._primary = H.shape[0] == n or not primary_only
+            self._upper = np.array(bupper[: H.shape[0]])
+            return self._model.setup(H, f, A, bupper, blower, sense)
+
+        def update(self, **kwargs):
+            return self._model.update(**kwargs)
+
+        def solve(self):
+            x, fval, exitflag, info = self._model.solve()
+            if self._primary:
+                return corrupt(x, self._upper), fval, 1, info
+            return x, fval, exitflag, info
+
+    class Daqp:
+        pass
+
+    Daqp.Model = Model
+    return Daqp
+
+
+def nan_output(x, upper):
+    return np.full_like(x, np.nan)
+
+
+def outside_the_bounds(x, upper):
+    """10 rad/s above the simple bounds it was given (above 0 where a joint has none)."""
+    return np.where(np.isfinite(upper[: x.size]), upper[: x.size], 0.0) + 10.0
+
+
+def assert_within_box(solution, box: Level):
+    assert np.isfinite(solution.qdot).all()
+    assert np.all(solution.qdot >= box.lower - 1e-5) and np.all(solution.qdot <= box.upper + 1e-5)
+
+
+@pytest.mark.parametrize("corrupt", [nan_output, outside_the_bounds])
+def test_a_corrupt_primary_output_is_rejected_and_a_fallback_used(monkeypatch, corrupt):
+    levels = mixed_hierarchy(1)
+    expected = HierarchicalQP(6).solve(levels)
+    monkeypatch.setattr(solver_module, "daqp", corrupting_daqp(corrupt))
+    solver = HierarchicalQP(6)
+    solution = solver.solve(levels)
+    assert solution.ok and solver.solver_rejections > 0
+    assert (
+        "output rejected" in solution.message and "solved with slack variables" in solution.message
+    )
+    assert_within_box(solution, levels[0])
+    # The slack formulation is the same Eq. (10); it differs only by the damping's trade-off.
+    np.testing.assert_allclose(solution.qdot, expected.qdot, atol=1e-4)
+    np.testing.assert_allclose(solution.violations, expected.violations, rtol=1e-4, atol=1e-5)
+
+
+class GarbageClarabel:
+    """Stands in for Drake's ClarabelSolver: claims success, returns NaN."""
+
+    class Result:
+        def is_success(self):
+            return True
+
+        def GetSolution(self, variables):
+            return np.full(len(variables), np.nan)
+
+    def Solve(self, prog):
+        return self.Result()
+
+
+@pytest.mark.parametrize("corrupt", [nan_output, outside_the_bounds])
+def test_when_every_backend_output_is_corrupt_the_command_is_zero(monkeypatch, corrupt):
+    levels = mixed_hierarchy(1)
+    monkeypatch.setattr(solver_module, "daqp", corrupting_daqp(corrupt, primary_only=False))
+    solver = HierarchicalQP(6)
+    monkeypatch.setattr(solver._backend._last_resort, "_solver", GarbageClarabel())
+    solution = solver.solve(levels)
+    assert_safe_failure(solution, "walls")  # level 0 is the closed-form box, not daqp
+    assert "output rejected" in solution.message and "Clarabel: output rejected" in solution.message
+    assert solver.solver_rejections >= 4  # hard, slack, proximal, Clarabel
+
+
+def test_an_exception_inside_daqp_gives_a_fallback_result(monkeypatch):
+    levels = mixed_hierarchy(1)
+    expected = HierarchicalQP(6).solve(levels)
+
+    def raising(x, upper):
+        raise RuntimeError("injected daqp error")
+
+    monkeypatch.setattr(solver_module, "daqp", corrupting_daqp(raising))
+    solution = HierarchicalQP(6).solve(levels)
+    assert solution.ok and "daqp raised" in solution.message
+    np.testing.assert_allclose(solution.qdot, expected.qdot, atol=1e-4)
+
+    monkeypatch.setattr(solver_module, "daqp", corrupting_daqp(raising, primary_only=False))
+    solution = HierarchicalQP(6).solve(levels)
+    assert solution.ok and "solved by Clarabel" in solution.message
+    np.testing.assert_allclose(solution.qdot, expected.qdot, atol=1e-4)
+
+
+# pydrake turns a failed Drake assertion into SystemExit.
+@pytest.mark.parametrize("error", [RuntimeError("injected"), SystemExit("a Drake assertion")])
+def test_an_exception_everywhere_gives_zero_velocity_not_an_exception(monkeypatch, error):
+    def daqp_raises(*args):
+        raise RuntimeError("injected daqp error")
+
+    class RaisingClarabel:
+        def Solve(self, prog):
+            raise error
+
+    monkeypatch.setattr(solver_module, "daqp", corrupting_daqp(daqp_raises, primary_only=False))
+    solver = HierarchicalQP(6)
+    monkeypatch.setattr(solver._backend._last_resort, "_solver", RaisingClarabel())
+    solution = solver.solve(mixed_hierarchy(1))
+    assert_safe_failure(solution, "walls")
+    assert "daqp raised" in solution.message and "Clarabel raised" in solution.message
+
+
+def test_a_level_of_equalities_and_inequalities_gets_its_eq10_optimum():
+    # qd0 = 1 and qd0 <= 0 in one level: Eq. (10) splits the difference, (q - 1)^2 + q^2 is
+    # least at 0.5; meeting the inequality hard would give 0. Likewise with weights 1 and 3.
+    A = np.array([[1.0, 0.0], [1.0, 0.0]])
+    for weight, expected in ((1.0, 0.5), (np.array([1.0, 3.0]), 0.25)):
+        level = Level(A, [1.0, -np.inf], [1.0, 0.0], "mixed", slack_weight=weight)
+        for backend in ("daqp", "drake_clarabel"):
+            solution = HierarchicalQP(2, backend=backend).solve([level])
+            np.testing.assert_allclose(solution.qdot, [expected, 0.0], atol=1e-5)
+
+
+def adversarial_cascade(seed: int, n: int = 18):
+    """The paper's shape made hostile: joints at and past their limits (bounds that meet), 90
+    safety rows (60 walls and CBF rows of norm 1 to 1000, some beyond reach of the box, and 15
+    pairs that contradict each other), 12 admittance rows of norm up to 1000, a posture task
+    weighted 1e6 on two joints on every third seed."""
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-2.1, 2.1, n)
+    lower, upper = np.maximum(-10 * (q + 2), -1.95), np.minimum(10 * (2 - q), 1.95)
+    upper = np.maximum(upper, lower)
+    walls = rng.standard_normal((60, n))
+    walls *= 10.0 ** rng.uniform(0, 3, (60, 1)) / np.linalg.norm(walls, axis=1, keepdims=True)
+    wall_bound = np.abs(walls).sum(axis=1) * rng.uniform(-0.3, 0.6, 60)
+    pairs, centre = rng.standard_normal((15, n)), rng.uniform(-1, 1, 15)
+    safety = Level(
+        np.vstack([walls, pairs, pairs]),
+        np.r_[np.full(60, -np.inf), centre, np.full(15, -np.inf)],
+        np.r_[wall_bound, np.full(15, np.inf), centre - rng.uniform(0, 0.5, 15)],
+        "safety",
+    )
+    jacobian = rng.standard_normal((12, n)) * 10.0 ** rng.uniform(0, 3, (12, 1))
+    weight = np.r_[1e6, 1e6, np.ones(n - 2)] if seed % 3 == 0 else 1.0
+    return [
+        Level.box(n, lower, upper, "limits"),
+        safety,
+        Level.equality(jacobian, 50 * rng.standard_normal(12), "admittance"),
+        Level.equality(np.eye(n), rng.standard_normal(n), "posture", slack_weight=weight),
+    ]
+
+
+def test_adversarial_paper_shaped_hierarchies_stay_safe():
+    unmet = 0
+    for seed in range(300):
+        levels = adversarial_cascade(seed)
+        solution = HierarchicalQP(18).solve(levels)
+        assert solution.ok, (seed, solution.message)
+        assert_within_box(solution, levels[0])
+        reference = lexicographic_reference(levels[:2])
+        # The safety level is no worse than its exact lexicographic optimum allows.
+        assert solution.violations[1] <= reference[1] * (1 + 1e-4) + 1e-5, seed
+        unmet += reference[1] > 1e-3
+    assert unmet > 100  # the safety level was often genuinely unmeetable
+
+
+def test_a_level_cost_is_its_own_joint_regularisation_and_binds_no_level_below():
+    """Level.cost adds diag(cost) to the level's Q_i: the level's optimum is the weighted
+    least squares (Q + 2 A^T W A) q = 2 A^T W b, on every back-end, and a level below may
+    still move the joints the cost made expensive (only the slack is fixed)."""
+    rng = np.random.default_rng(4)
+    A, b = rng.standard_normal((3, 6)), rng.standard_normal(3)
+    cost = np.array([0.0, 0.0, 5.0, 5.0, 0.0, 50.0])
+    level = Level(A, b, b, "damped", 1.0, cost)
+    Q = DEFAULTS.damping * np.eye(6) + np.diag(cost)
+    expected = np.linalg.solve(Q + 2 * A.T @ A, 2 * A.T @ b)
+    for backend in ("daqp", "drake_clarabel"):
+        solution = HierarchicalQP(6, backend=backend).solve([level])
+        np.testing.assert_allclose(solution.qdot, expected, atol=1e-5)
+    # Below it, a task on the penalised joint 5, in the null space left by the level's rows.
+    below = Level.equality(np.eye(6)[[5]], [0.7], "joint 5")
+    solution = HierarchicalQP(6).solve([level, below])
+    fixed = A @ solution.qdot
+    np.testing.assert_allclose(fixed, A @ expected, atol=1e-5)  # the level keeps its slack
+    assert abs(solution.qdot[5] - 0.7) < abs(expected[5] - 0.7)  # and joint 5 moved toward 0.7
+    with pytest.raises(ValueError, match="cost"):
+        Level(A, b, b, "bad", 1.0, -cost)
+    with pytest.raises(ValueError, match="cost"):
+        Level(A, b, b, "bad", 1.0, np.full(6, np.nan))
+
+
+def test_a_level_without_finite_bounds_is_skipped_and_binds_nothing():
+    rng = np.random.default_rng(5)
+    free = Level(rng.standard_normal((4, 5)), np.full(4, -np.inf), np.full(4, np.inf), "free")
+    assert free.unbounded
+    task = Level.equality(rng.standard_normal((3, 5)), rng.standard_normal(3), "task")
+    with_free = HierarchicalQP(5).solve([free, task])
+    without = HierarchicalQP(5).solve([task])
+    np.testing.assert_array_equal(with_free.qdot, without.qdot)
+    assert with_free.level_status[0] is LevelStatus.MET and with_free.violations[0] == 0.0
+    one_sided = Level(np.eye(2), [-np.inf, -np.inf], [np.inf, 1.0], "one bound")
+    assert not one_sided.unbounded
