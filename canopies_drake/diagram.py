@@ -249,6 +249,11 @@ def build_harvest_diagram(
     )
     builder.Connect(q, ctrl.GetInputPort("joint_position_measured"))
     builder.Connect(
+        S.GetOutputPort("head_position_measured"), ctrl.GetInputPort("head_position_measured")
+    )
+    if hardware:
+        builder.Connect(S.GetOutputPort("watchdog_tripped"), ctrl.GetInputPort("state_stale"))
+    builder.Connect(
         ctrl.GetOutputPort("joint_velocity_command"), S.GetInputPort("joint_velocity_command")
     )
 
@@ -390,6 +395,9 @@ def build_lab_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Har
         "hqp_controller", HQPControllerSystem(robot, controller, home, scenario.hierarchy, scale)
     )
     builder.Connect(q, ctrl.GetInputPort("joint_position_measured"))
+    builder.Connect(
+        S.GetOutputPort("head_position_measured"), ctrl.GetInputPort("head_position_measured")
+    )
     builder.Connect(
         ctrl.GetOutputPort("joint_velocity_command"), S.GetInputPort("joint_velocity_command")
     )

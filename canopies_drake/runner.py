@@ -54,8 +54,11 @@ COLUMN_NAMES = {
     "mode": list(SIDES),
 }
 LOG_PERIOD = 0.01
-#: How far below its threshold a CBF value may dip (second order, one tick) and still pass [m].
-CBF_TOLERANCE = 2e-3
+#: How far below its threshold a CBF value may dip and still pass [m]: the issue's 1 mm, the
+#: sampled-data CBF's second-order error over one tick (summary.json prints it).
+CBF_TOLERANCE = 1e-3
+#: How far past a position limit a joint may go and still pass [rad or m].
+LIMIT_TOLERANCE = 1e-3
 
 
 #: Called after every simulated chunk with (simulated time [s], duration [s], wall time [s]).
@@ -209,6 +212,13 @@ def simulate(
     events = []
     if fsm is not None:
         events = [e.as_dict() for e in fsm.GetOutputPort("events").Eval(fsm_context)]
+    controller_events = []
+    if h is not None:
+        ctrl = h.systems["hqp_controller"]
+        controller_events = [
+            e.as_dict()
+            for e in ctrl.GetOutputPort("events").Eval(ctrl.GetMyContextFromRoot(context))
+        ]
     t_end = float(context.get_time())
     summary = {
         "experiment": scenario.experiment,
@@ -223,6 +233,15 @@ def simulate(
         if interruption is None:
             raise
         # Too little was logged for the experiment's figures (e.g. stopped at t = 0).
+    if h is not None:
+        summary.update(fault_figures(controller_events, t_end))
+        if "verdict" in summary:  # a fault fails the run: it stopped the robot
+            no_faults = not any(summary["fault_counts"].values())
+            verdict = summary["verdict"]
+            verdict["no_faults"] = no_faults
+            verdict["pass"] = bool(verdict.get("pass")) and no_faults
+    # One timeline: the FSM's and the controller's events (faults, stops) by time.
+    events = sorted(events + controller_events, key=lambda e: e["time"])
     if interruption is not None:
         reason = type(interruption).__name__
         if str(interruption):
@@ -230,6 +249,30 @@ def simulate(
         summary["interrupted"] = {"reason": reason, "at_s": t_end}
         summary["verdict"] = {**summary.get("verdict", {}), "interrupted": True, "pass": False}
     return Run(arrays, events, summary, interruption)
+
+
+def fault_figures(controller_events: list[dict], t_end: float) -> dict:
+    """The controller's faults and protective stops: onsets per fault kind, the number of
+    stops and the total time stopped [s] up to ``t_end``, and whether a stop still holds."""
+    from canopies_drake.hqp.faults import FAULT_KINDS
+
+    counts = dict.fromkeys(FAULT_KINDS, 0)
+    stops, stopped_s, since = 0, 0.0, None
+    for e in controller_events:
+        if e["kind"] == "fault":
+            counts[e["fault"]] += 1
+        elif e["kind"] == "protective_stop":
+            stops, since = stops + 1, e["time"]
+        elif e["kind"] == "resume" and since is not None:
+            stopped_s, since = stopped_s + e["time"] - since, None
+    if since is not None:
+        stopped_s += t_end - since
+    return {
+        "fault_counts": counts,
+        "protective_stops": stops,
+        "protective_stop_s": stopped_s,
+        "stopped_at_end": since is not None,
+    }
 
 
 def _figures(scenario, robot, station, context, arrays, events, h) -> dict:
@@ -274,8 +317,10 @@ def _safety_figures(robot, context, arrays, h) -> dict:
             n: float(t) for n, t in zip(names, thresholds, strict=True) if n.endswith("[0]")
         },
         "largest_limit_excess": excess,
+        "tolerances": {"cbf_m": CBF_TOLERANCE, "joint_limit": LIMIT_TOLERANCE},
         "safety_respected": bool(
-            all(m is None or m > -CBF_TOLERANCE for m in margins.values()) and excess < 1e-3
+            all(m is None or m > -CBF_TOLERANCE for m in margins.values())
+            and excess < LIMIT_TOLERANCE
         ),
         "solver_status_counts": {
             str(int(k)): int(n)

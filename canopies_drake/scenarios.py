@@ -214,6 +214,35 @@ class SelfCollisionThresholds:
 
 
 @dataclass
+class FaultMonitorConfig:
+    """The controller's fault detection and protective stop
+    (:mod:`canopies_drake.hqp.faults`): ``resume_delay`` [s] of stop after the last fault
+    clears; ``release_force`` [N] below which a hand-guided tool's wrench must fall before
+    guided motion resumes; frozen measurements after ``frozen_ticks`` repeated samples while
+    commanding more than ``frozen_min_rate`` [rad/s or m/s]; divergence when the leaky integral
+    (``divergence_time_constant`` [s]) of commanded minus measured rate exceeds
+    ``divergence_rad`` [rad] (revolute) or ``divergence_m`` [m] (base v, torso lift); overspeed
+    when a hand-guided tool is measured faster than ``overspeed_factor`` times its speed cap,
+    its speed low-passed with ``overspeed_time_constant`` [s]."""
+
+    resume_delay: float = 0.5
+    release_force: float = 5.0
+    frozen_ticks: int = 5
+    frozen_min_rate: float = 0.01
+    divergence_time_constant: float = 0.2
+    divergence_rad: float = 0.05
+    divergence_m: float = 0.02
+    overspeed_factor: float = 1.1
+    overspeed_time_constant: float = 0.03
+
+    def validate(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{f.name}: expected a positive finite number, got {value}")
+
+
+@dataclass
 class ControllerConfig:
     """HQP controller parameters (``configs/controller.yaml``, Table 2 of the paper).
 
@@ -225,6 +254,13 @@ class ControllerConfig:
     ``singularity_threshold`` (0: tracking tools always exact).
     ``base_heading_gain`` (not in the paper) [1/s] turns the base back to its parked heading at
     the posture level (:class:`canopies_drake.hqp.tasks.Posture`; 0: only kept still).
+    ``acceleration_time`` (not in the paper) [s]: every command's rate limit is its velocity
+    limit over this time (:class:`canopies_drake.hqp.limits.JointLimits`, which bounds each
+    joint's speed toward its limits to what it can shed at that rate). ``tracking_lag`` (not in
+    the paper) [s]: the servos' lag, ahead of which every CBF is enforced.
+    ``guided_max_tool_speed`` (not in the paper) [m/s]: a hand-guided tool's speed cap, ISO
+    10218-1's 0.25 m/s (:class:`canopies_drake.hqp.limits.ToolSpeedLimit`). ``faults``: the
+    fault detection and protective stop.
     """
 
     period: float = 0.01
@@ -241,8 +277,18 @@ class ControllerConfig:
     base_heading_gain: float = 0.5
     singularity_damping: float = 0.01
     singularity_threshold: float = 0.02
+    acceleration_time: float = 0.2
+    tracking_lag: float = 0.03
+    guided_max_tool_speed: float = 0.25
+    faults: FaultMonitorConfig = field(default_factory=FaultMonitorConfig)
 
     def validate(self) -> None:
+        for key in ("acceleration_time", "guided_max_tool_speed"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{key}: expected a positive finite number, got {value}")
+        if not (math.isfinite(self.tracking_lag) and self.tracking_lag >= 0):
+            raise ValueError(f"tracking_lag: expected a time >= 0 in s, got {self.tracking_lag}")
         if not self.singularity_damping >= 0:
             raise ValueError(
                 "singularity_damping: expected λ >= 0 [m/s per rad/s], "

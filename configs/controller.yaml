@@ -25,3 +25,23 @@ singularity_threshold: 0.02
 # Not in the paper: the posture level turns the base back to its parked heading (1/s; 0 only
 # keeps it still), so the next bunch starts from the parked pose. See Posture in hqp/tasks.py.
 base_heading_gain: 0.5
+# Not in the paper: every command's rate limit is its velocity limit over this time [s]
+# (canopies_drake/hqp/limits.py): 0.2 s keeps the arm within the ~10 rad/s² its wrists follow.
+acceleration_time: 0.2
+# Not in the paper: the servos' tracking lag [s]; every CBF is enforced that far ahead.
+tracking_lag: 0.03
+# Not in the paper: a hand-guided tool's speed cap [m/s], ISO 10218-1's reduced speed for hand
+# guiding, at the safety level (canopies_drake/hqp/limits.py).
+guided_max_tool_speed: 0.25
+# Fault detection and the protective stop (canopies_drake/hqp/faults.py): s, N, ticks, rad/s,
+# s, rad, m, the factor on guided_max_tool_speed, s.
+faults:
+  resume_delay: 0.5
+  release_force: 5.0
+  frozen_ticks: 5
+  frozen_min_rate: 0.01
+  divergence_time_constant: 0.2
+  divergence_rad: 0.05
+  divergence_m: 0.02
+  overspeed_factor: 1.1
+  overspeed_time_constant: 0.03

@@ -33,3 +33,25 @@ def test_the_heap_is_frozen_only_while_simulating():
     with pytest.raises(KeyboardInterrupt), frozen_heap():
         raise KeyboardInterrupt  # Ctrl-C in a run: the heap is unfrozen all the same
     assert gc.get_freeze_count() == 0
+
+
+def test_fault_figures_count_onsets_and_the_time_stopped():
+    from canopies_drake.runner import fault_figures
+
+    events = [
+        {"time": 1.0, "kind": "fault", "fault": "overpowered"},
+        {"time": 1.0, "kind": "protective_stop"},
+        {"time": 1.2, "kind": "fault", "fault": "overspeed"},
+        {"time": 1.5, "kind": "fault_cleared", "fault": "overpowered"},
+        {"time": 2.5, "kind": "resume"},
+        {"time": 4.0, "kind": "fault", "fault": "solver_failure"},
+        {"time": 4.0, "kind": "protective_stop"},
+    ]
+    figures = fault_figures(events, t_end=5.0)
+    assert figures["fault_counts"]["overpowered"] == 1
+    assert figures["fault_counts"]["overspeed"] == 1
+    assert figures["fault_counts"]["solver_failure"] == 1
+    assert figures["fault_counts"]["frozen_measurements"] == 0
+    assert figures["protective_stops"] == 2
+    assert figures["protective_stop_s"] == 1.5 + 1.0  # the last stop runs to the end
+    assert figures["stopped_at_end"]

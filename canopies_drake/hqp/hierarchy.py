@@ -10,10 +10,10 @@ A hierarchy file lists levels from the highest priority down, each with its task
       - name: operational
         tasks: [{task: admittance, sides: [left, right]}]
 
-Task names: ``joint_limits``, ``virtual_walls``, ``self_collisions``, ``admittance``,
-``hand_guiding``, ``posture``. Parameters come from the robot config (limits, safety geometry)
-and the controller config (Table 2); ``sides`` picks the arms of an operational task and
-``gain`` overrides the posture gains (16 values).
+Task names: ``joint_limits``, ``virtual_walls``, ``self_collisions``, ``tool_speed_limit``,
+``admittance``, ``hand_guiding``, ``posture``. Parameters come from the robot config (limits,
+safety geometry) and the controller config (Table 2); ``sides`` picks the arms of an
+operational task and ``gain`` overrides the posture gains (16 values).
 """
 
 from dataclasses import dataclass, field
@@ -31,6 +31,7 @@ from canopies_drake.hqp.tasks import (
     SelfCollisions,
     Task,
     TaskInputs,
+    ToolSpeedLimit,
     VirtualWalls,
 )
 from canopies_drake.joint_order import SIDES, TORSO_JOINTS
@@ -41,6 +42,7 @@ TASK_NAMES = (
     "joint_limits",
     "virtual_walls",
     "self_collisions",
+    "tool_speed_limit",
     "admittance",
     "hand_guiding",
     "posture",
@@ -123,9 +125,29 @@ class Hierarchy:
         self.names = [name for name, _ in levels]
         self.tasks = [tasks for _, tasks in levels]
         self.last_rows: dict[str, Rows] = {}
+        self.guided_tasks = [t for tasks in self.tasks for t in tasks if hasattr(t, "set_guided")]
+        self.barrier_tasks = [t for tasks in self.tasks for t in tasks if t.has_barrier]
 
     def task(self, name: str) -> Task:
         return next(t for tasks in self.tasks for t in tasks if t.name == name)
+
+    def set_guided(self, side: str, guided: bool) -> None:
+        """Hand-guiding (True) or autonomous tracking for ``side``, in every task it concerns."""
+        for task in self.guided_tasks:
+            task.set_guided(side, guided)
+
+    def barrier_values(self, state: KinematicState, inputs: TaskInputs) -> np.ndarray:
+        """Every CBF value h of this tick, in task order (the rows of tasks with a barrier, in
+        ``last_rows`` too), without building the other tasks' rows: what a stopped controller
+        still reports."""
+        last = self.last_rows = {}
+        for task in self.barrier_tasks:
+            last[task.name] = task.rows(state, inputs)
+        return self.last_barrier_values()
+
+    def last_barrier_values(self) -> np.ndarray:
+        """The CBF values h of the rows built last, in task order."""
+        return np.concatenate([self.last_rows[t.name].h for t in self.barrier_tasks])
 
     def levels(self, state: KinematicState, inputs: TaskInputs) -> list[Level]:
         """The solver levels for this tick; each task's rows stay in ``last_rows``."""
@@ -135,9 +157,11 @@ class Hierarchy:
             rows = [task.rows(state, inputs) for task in tasks]
             for task, r in zip(tasks, rows, strict=True):
                 last[task.name] = r
+            costs = [r.cost for r in rows if r.cost is not None]
+            extra = {"cost": np.sum(costs, axis=0) if len(costs) > 1 else costs[0]} if costs else {}
             if len(rows) == 1:
                 r = rows[0]
-                out.append(Level(r.A, r.lower, r.upper, name, r.weight))
+                out.append(Level(r.A, r.lower, r.upper, name, r.weight, **extra))
             else:
                 weight = 1.0
                 if any(r.weight.__class__ is not float or r.weight != 1.0 for r in rows):
@@ -151,6 +175,7 @@ class Hierarchy:
                         np.concatenate([r.upper for r in rows]),
                         name,
                         weight,
+                        **extra,
                     )
                 )
         return out
@@ -181,6 +206,8 @@ def build_hierarchy(
         tasks: list[Task] = []
         for spec in level.tasks:
             if spec.task == "joint_limits":
+                # The rate limit is the hardware's: a slower experiment does not make the joints
+                # weaker.
                 tasks.append(
                     JointLimits(
                         q_lo,
@@ -188,8 +215,13 @@ def build_hierarchy(
                         v_lo * velocity_scale,
                         v_hi * velocity_scale,
                         controller.joint_limit_gain,
+                        np.maximum(-v_lo, v_hi) / controller.acceleration_time,
+                        controller.period,
+                        controller.tracking_lag,
                     )
                 )
+            elif spec.task == "tool_speed_limit":
+                tasks.append(ToolSpeedLimit(spec.sides, controller.guided_max_tool_speed))
             elif spec.task == "virtual_walls":
                 walls = [(w.frame, w.plane, w.points) for w in safety.walls]
                 tasks.append(
@@ -198,6 +230,7 @@ def build_hierarchy(
                         point_names,
                         controller.virtual_wall_min_distance,
                         controller.virtual_wall_gain,
+                        controller.tracking_lag,
                     )
                 )
             elif spec.task == "self_collisions":
@@ -206,20 +239,25 @@ def build_hierarchy(
                 ]
                 tasks.append(
                     SelfCollisions(
-                        safety.obstacles, pairs, point_names, controller.self_collision_gain
+                        safety.obstacles,
+                        pairs,
+                        point_names,
+                        controller.self_collision_gain,
+                        controller.tracking_lag,
                     )
                 )
             elif spec.task in ("admittance", "hand_guiding"):
-                gains = controller.autonomous if spec.task == "admittance" else controller.guided
                 cls = Admittance if spec.task == "admittance" else HandGuiding
-                diag = admittance_diagonals(gains)
+                tracking = admittance_diagonals(controller.autonomous)
+                guided = admittance_diagonals(controller.guided)
                 tasks.append(
                     cls(
                         spec.sides,
-                        {s: diag for s in spec.sides},
+                        {s: tracking for s in spec.sides},
                         controller.period,
                         singularity_damping=controller.singularity_damping,
                         singularity_threshold=controller.singularity_threshold,
+                        guided_gains={s: guided for s in spec.sides},
                     )
                 )
             else:

@@ -3,6 +3,10 @@
 levels:
   - name: joint_limits
     tasks: [{task: joint_limits}]
+  # Not in the paper: a hand-guided tool's speed cap (ISO 10218-1), above the CBFs so that no
+  # recovery from a breach moves a guided tool faster (canopies_drake/hqp/limits.py).
+  - name: speed_limit
+    tasks: [{task: tool_speed_limit}]
   - name: safety
     tasks: [{task: self_collisions}, {task: virtual_walls}]
   - name: operational

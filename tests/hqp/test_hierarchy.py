@@ -9,20 +9,15 @@ from canopies_drake.kinematics import RobotKinematics
 from canopies_drake.scenarios import load_controller_config, load_robot_config
 from canopies_drake.station.sim_station import home_positions
 
+# Every hierarchy with a tool the operator may guide caps the guided tools' speed right under
+# the joint limits (not in the paper; hqp/limits.py).
+TOP = [["joint_limits"], ["tool_speed_limit"]]
+SAFETY = ["self_collisions", "virtual_walls"]
 FIGURES = {
-    "figure4_safety": [["joint_limits"], ["self_collisions", "virtual_walls"], ["posture"]],
-    "figure8_hand_guiding": [
-        ["joint_limits"],
-        ["self_collisions", "virtual_walls"],
-        ["hand_guiding"],
-    ],
-    "figure10_admittance": [["joint_limits"], ["self_collisions", "virtual_walls"], ["admittance"]],
-    "figure11_admittance_posture": [
-        ["joint_limits"],
-        ["self_collisions", "virtual_walls"],
-        ["admittance"],
-        ["posture"],
-    ],
+    "figure4_safety": [["joint_limits"], SAFETY, ["posture"]],
+    "figure8_hand_guiding": [*TOP, SAFETY, ["hand_guiding"]],
+    "figure10_admittance": [*TOP, SAFETY, ["admittance"]],
+    "figure11_admittance_posture": [*TOP, SAFETY, ["admittance"], ["posture"]],
 }
 
 
@@ -52,9 +47,11 @@ def test_figure_hierarchies_build_with_their_levels(setup, name):
     }
     levels = h.levels(state, TaskInputs(references=refs))
     assert all(level.A.shape[1] == 18 for level in levels)
-    if name != "figure8_hand_guiding":
-        # 18 joint rows + 10 wall rows + 61 collision rows: at least the paper's 86.
-        assert levels[0].A.shape[0] + levels[1].A.shape[0] >= 86
+    # 18 joint rows + 10 wall rows + 61 collision rows: at least the paper's 86 CBF rows, and
+    # 13 speed-cap rows per tool that may be guided.
+    rows = {level.name: level.A.shape[0] for level in levels}
+    assert rows["joint_limits"] + rows["safety"] == 89
+    assert rows.get("speed_limit", 26) == 26
 
 
 def _write(tmp_path, text):

@@ -75,12 +75,16 @@ def test_non_finite_inputs_stop_the_robot_and_say_why():
     push = np.array([0.0, 5.0, 0.0, 0.0, 0.0, 0.0])
     moving = core.tick(home, TaskInputs(wrench_W={"right": push}))
     assert moving.solution.ok and np.linalg.norm(moving.qdot) > 0
-    for q, wrench in (
-        (home, np.full(6, np.nan)),
-        (np.where(np.arange(19) == 7, np.nan, home), push),
+    for q, wrench, port in (
+        (home, np.full(6, np.nan), "wrench_W_external_right"),
+        (np.where(np.arange(19) == 7, np.nan, home), push, "joint_position_measured"),
     ):
+        core.reset()
         result = core.tick(q, TaskInputs(wrench_W={"right": wrench}))
-        assert not result.solution.ok and "rejected" in result.solution.message
+        assert result.stopped and port in result.solution.message
+        assert [e.fault for e in result.events if e.kind == "fault"] == ["non_finite_input"]
         assert np.array_equal(result.qdot, np.zeros(18))
+        # The CBF values still come from the measured state when it is finite.
+        assert (result.h is not None) == (port != "joint_position_measured")
     # v(t - T) is the stopped command: the next good tick starts from rest.
     assert np.array_equal(core.previous_qdot, np.zeros(18))

@@ -4,15 +4,15 @@ make physical sense, and the CBFs keep h >= 0 while a lower level pushes against
 import numpy as np
 import pytest
 
+from canopies_drake.hqp.admittance import _smallest_singular_value_below
 from canopies_drake.hqp.hierarchy import build_hierarchy, load_hierarchy_config
-from canopies_drake.hqp.solver import DEFAULT_DAMPING, HierarchicalQP, Level
+from canopies_drake.hqp.solver import HierarchicalQP, Level
 from canopies_drake.hqp.tasks import (
     Admittance,
     EndEffectorReference,
     Posture,
     SelfCollisions,
     TaskInputs,
-    _smallest_singular_value_below,
     orientation_error,
     rotation_to_quaternion,
 )
@@ -185,7 +185,7 @@ def test_admittance_moves_the_tool_the_way_it_is_pushed(robot, kin):
 def test_compiled_orientation_error_matches_the_reference():
     from pydrake.math import RollPitchYaw, RotationMatrix
 
-    from canopies_drake.hqp.tasks import _orientation_error
+    from canopies_drake.hqp.admittance import _orientation_error
 
     rng = np.random.default_rng(5)
     for _ in range(200):
@@ -238,30 +238,32 @@ def test_a_tracked_arm_is_damped_only_near_a_singularity(robot, kin):
         rows = task.rows(s, TaskInputs(references=refs))
         levels = [
             Level.box(18, 0.0, 0.0, "held", index=held),
-            Level.equality(rows.A, rows.lower, "admittance", slack_weight=rows.weight),
+            Level(rows.A, rows.lower, rows.upper, "admittance", rows.weight, rows.cost),
         ]
         sigma = np.linalg.svd(s.frames["right_tcp"].J_W[:, arm_slice("right")])[1][-1]
-        return HierarchicalQP(18).solve(levels).qdot, rows.weight, sigma
+        return HierarchicalQP(18).solve(levels).qdot, rows.cost, sigma
 
     q = home_positions(robot)
     for bend in (-1.6, -0.3):  # home, and bent enough: σ above the threshold
         q[elbow] = bend
-        damped, weight, sigma = solve(0.02, q)
+        damped, cost, sigma = solve(0.02, q)
         exact, _, _ = solve(0.0, q)
-        assert sigma > 0.02 and weight == 1.0
+        assert sigma > 0.02 and cost is None
         np.testing.assert_allclose(damped, exact, atol=1e-12)
     D = controller.autonomous.mass[0] / controller.period + controller.autonomous.damping[0]
     lam = controller.singularity_damping
     for bend in (-0.02, -0.005):
         q[elbow] = bend
-        damped, weight, sigma = solve(0.02, q)
+        damped, cost, sigma = solve(0.02, q)
         exact, _, _ = solve(0.0, q)
         assert sigma < 0.003
         assert np.abs(exact).max() > 1.0  # ~ 1 cm / σ per tick
         assert np.abs(damped).max() < 0.05
-        np.testing.assert_array_equal(weight[:6], 1.0)  # the left arm is far from singular
+        # Damped least squares on the right arm's joints alone (the left arm is far from
+        # singular): Q_i += 2 λ² D² there.
         lam_here = lam * np.sqrt(1 - (sigma / 0.02) ** 2)
-        np.testing.assert_allclose(weight[6:], DEFAULT_DAMPING / (2 * lam_here**2 * D**2))
+        np.testing.assert_allclose(cost[arm_slice("right")], 2 * lam_here**2 * D**2)
+        np.testing.assert_array_equal(np.delete(cost, np.arange(18)[arm_slice("right")]), 0.0)
 
 
 def test_smallest_singular_value_below_matches_svd():

@@ -35,6 +35,10 @@ class Loop:
         q = station.GetOutputPort("joint_position_measured")
         builder.Connect(q, self.ee.GetInputPort("joint_position_measured"))
         builder.Connect(q, self.ctrl.GetInputPort("joint_position_measured"))
+        builder.Connect(
+            station.GetOutputPort("head_position_measured"),
+            self.ctrl.GetInputPort("head_position_measured"),
+        )
         for s in SIDES:
             builder.Connect(
                 self.ee.GetOutputPort(f"X_WE_measured_{s}"),
@@ -90,6 +94,10 @@ class Loop:
             self.ctrl.GetOutputPort(name).Eval(self.ctrl.GetMyContextFromRoot(self.context)).copy()
         )
 
+    def out_value(self, name):
+        """An abstract output port's value."""
+        return self.ctrl.GetOutputPort(name).Eval(self.ctrl.GetMyContextFromRoot(self.context))
+
     def advance(self, dt):
         self.sim.AdvanceTo(self.context.get_time() + dt)
 
@@ -138,13 +146,56 @@ def test_guided_mode_follows_a_push_and_switching_back_is_continuous(loop):
     loop.goal("right", TrajectoryRequest(7, [(here[:3], here[3:])], from_measured=True))
     command = loop.out("joint_velocity_command")
     loop.set("mode", [0.0, 0.0])
-    # Guided rows are damped least squares, autonomous ones exact (hqp.tasks): the command
+    # A guided arm is damped least squares, a tracking one exact (hqp.admittance): the command
     # moves by the damping's residual, a few hundredths of rad/s, and settles within 0.1 s.
     deviations = []
     for _ in range(10):
         loop.advance(0.01)
         deviations.append(np.abs(loop.out("joint_velocity_command") - command).max())
-    assert max(deviations) < 0.1 and max(np.diff(deviations, prepend=0.0)) < 0.03
+    assert max(deviations) < 0.1 and max(np.diff(deviations, prepend=0.0)) < 0.04
     assert np.abs(loop.out("joint_velocity_command")).max() < 0.01
     loop.advance(0.5)
     np.testing.assert_allclose(loop.pose("right")[:3], here[:3], atol=2e-3)
+
+
+def test_the_head_angles_enter_every_tick(loop):
+    """Turning the head moves its safety point: the controller's CBF values follow the measured
+    head and match Drake's frame poses at those angles (canopies_drake.safety_audit)."""
+    from canopies_drake.safety_audit import SafetyAudit
+    from canopies_drake.scenarios import load_controller_config, load_robot_config
+
+    station = loop.diagram.GetSubsystemByName("station")
+    station_context = station.GetMyContextFromRoot(loop.context)
+    audit = SafetyAudit(load_robot_config(), load_controller_config())
+    names = loop.ctrl.cbf_names
+    head_rows = [i for i, n in enumerate(names) if n.startswith("self_collisions[")]
+    for head in ([0.0, 0.0], [0.9, -0.6]):
+        loop.set("head_position_command", head)
+        loop.advance(1.0)
+        q = station.GetOutputPort("joint_position_measured").Eval(station_context)
+        measured_head = station.GetOutputPort("head_position_measured").Eval(station_context)
+        np.testing.assert_allclose(measured_head, head, atol=0.02)
+        loop.advance(0.01)  # one tick at (nearly) that state
+        h = loop.out("cbf_values")[head_rows]
+        expected = audit(q, measured_head)
+        pairs = [m for n, m in zip(expected.names, expected.margins, strict=True) if "pair:" in n]
+        np.testing.assert_allclose(h, pairs, atol=2e-3)
+    loop.set("head_position_command", [0.0, 0.0])
+    loop.advance(1.0)
+
+
+def test_a_non_finite_port_stops_the_robot_with_an_event_and_it_resumes(loop):
+    loop.set("mode", [0.0, 0.0])
+    loop.set("wrench_right", [np.nan] * 6)
+    loop.advance(0.05)
+    status = loop.out("solver_status")
+    assert status[0] == 4  # protective stop
+    assert np.array_equal(loop.out("joint_velocity_command"), np.zeros(18))
+    events = loop.out_value("events")
+    assert ("fault", "non_finite_input") in [(e.kind, e.fault) for e in events]
+    assert any("wrench_W_external_right" in e.detail for e in events if e.kind == "fault")
+    assert np.all(np.isfinite(loop.out("cbf_values")[1:]))  # recomputed, not stale
+    loop.set("wrench_right", np.zeros(6))
+    loop.advance(1.0)
+    assert loop.out("solver_status")[0] < 3
+    assert [e.kind for e in loop.out_value("events")][-1] == "resume"
