@@ -19,11 +19,11 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
 
-from canopies_drake.ft_filter import ContactThresholds, FTFilterConfig, PayloadEstimate
+from canopies_drake.ft_filter import ContactThresholds, PayloadEstimate
 from canopies_drake.hqp.tasks import rotation_to_quaternion
 from canopies_drake.joint_order import COMMANDED_VELOCITIES, MEASURED_JOINTS, SIDES
 from canopies_drake.kinematics import RobotKinematics
-from canopies_drake.scenarios import RobotConfig, Scenario, resolve
+from canopies_drake.scenarios import FTFilterConfig, RobotConfig, Scenario, resolve
 from canopies_drake.station.hardware import make_hardware_interface
 from canopies_drake.station.servos import robot_index_map
 from canopies_drake.station.sim_station import Station, home_positions, make_simulated_station
@@ -32,14 +32,9 @@ from canopies_drake.systems.end_effectors import EndEffectorPoses
 from canopies_drake.systems.ft_filter import WristFTFilter
 from canopies_drake.systems.harvest_fsm import HarvestFSM, Speaker
 from canopies_drake.systems.hqp_controller import HQPControllerSystem
-from canopies_drake.systems.human_operator import HumanOperator, OperatorConfig
+from canopies_drake.systems.human_operator import HumanOperator
 from canopies_drake.systems.markers import RecordingMarkers
-from canopies_drake.systems.perception import (
-    PerceptionConfig,
-    ScriptedPerception,
-    add_perception,
-    aim_head_camera,
-)
+from canopies_drake.systems.perception import ScriptedPerception, add_perception, aim_head_camera
 from canopies_drake.systems.trajectory_generator import TrajectoryGenerator
 
 #: Sample period of the loggers [s].
@@ -88,6 +83,14 @@ def noise_thresholds(scenario: Scenario, config: FTFilterConfig) -> ContactThres
     std = np.array([ft.force_noise_std] * 3 + [ft.torque_noise_std] * 3)
     floor = np.array([config.force_floor] * 3 + [config.torque_floor] * 3)
     return ContactThresholds(np.zeros(6), std, config.threshold_sigma * std + floor)
+
+
+def torso_axis_in_base(plant: MultibodyPlant, robot_instance) -> np.ndarray:
+    """A point on the torso's yaw axis in the base frame B [m] (the harvest FSM's approach
+    origin), from the model: the origin of the ``torso_yaw`` joint's frame on the base."""
+    joint = plant.GetJointByName("torso_yaw", robot_instance)
+    base = plant.GetFrameByName("base_link", robot_instance)
+    return joint.frame_on_parent().CalcPose(plant.CreateDefaultContext(), base).translation()
 
 
 def _robot_positions(plant, instance, q_measured) -> np.ndarray:
@@ -218,14 +221,16 @@ def build_harvest_diagram(
     builder.Connect(q, ee.GetInputPort("joint_position_measured"))
 
     if scenario.perception == "rendered":
-        perception, _ = add_perception(builder, station, PerceptionConfig())
+        perception, _ = add_perception(builder, station, scenario.perception_model)
     else:
-        perception = builder.AddNamedSystem("perception", ScriptedPerception.from_bunches(bunches))
+        perception = builder.AddNamedSystem(
+            "perception", ScriptedPerception.from_bunches(bunches, scenario.perception_model)
+        )
 
     trajectory = builder.AddNamedSystem(
         "trajectory_generator", TrajectoryGenerator(period=controller.period)
     )
-    ft_config = FTFilterConfig()
+    ft_config = scenario.ft_filter
     filters = {}
     for s in SIDES:
         f = filters[s] = builder.AddNamedSystem(
@@ -269,7 +274,9 @@ def build_harvest_diagram(
         harvest = dataclasses.replace(harvest, head_position=[float(v) for v in head])
     fsm = builder.AddNamedSystem(
         "harvest_fsm",
-        HarvestFSM(harvest, home_tcp_in_base(robot), [-0.25, 0.0, 1.0], period=0.02),
+        HarvestFSM(
+            harvest, home_tcp_in_base(robot), torso_axis_in_base(robot_plant, robot_instance)
+        ),
     )
     builder.Connect(q, fsm.GetInputPort("joint_position_measured"))
     builder.Connect(
@@ -284,7 +291,7 @@ def build_harvest_diagram(
     )
     builder.Connect(fsm.GetOutputPort("mode"), ctrl.GetInputPort("mode"))
 
-    operator = builder.AddNamedSystem("human_operator", HumanOperator(OperatorConfig()))
+    operator = builder.AddNamedSystem("human_operator", HumanOperator(scenario.operator))
     truth = builder.AddNamedSystem("true_peduncle", TruePeduncle(bunches))
     builder.Connect(fsm.GetOutputPort("bunch"), truth.GetInputPort("bunch"))
     builder.Connect(fsm.GetOutputPort("help_request"), operator.GetInputPort("help_request"))
@@ -409,13 +416,11 @@ def build_lab_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Har
         posture = builder.AddNamedSystem("sinusoidal_posture", SinusoidalPosture(home[3:]))
         builder.Connect(posture.get_output_port(), ctrl.GetInputPort("posture_reference"))
     operator = builder.AddNamedSystem(
-        # A lab operator leans in harder than one guiding a tool to a peduncle (30 N).
-        "human_operator",
-        HumanOperator(OperatorConfig(stiffness=150.0, max_force=30.0), scenario.lab.pushes),
+        "human_operator", HumanOperator(scenario.lab.operator, scenario.lab.pushes)
     )
     zeros = builder.AddNamedSystem("zeros", ConstantVectorSource(np.zeros(2)))
     builder.Connect(zeros.get_output_port(), S.GetInputPort("head_position_command"))
-    ft_config = FTFilterConfig()
+    ft_config = scenario.ft_filter
     filters = {}
     for s in SIDES:
         f = filters[s] = builder.AddNamedSystem(

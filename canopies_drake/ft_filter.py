@@ -44,49 +44,11 @@ from typing import Self
 import numba
 import numpy as np
 
+# The scenario's ``ft_filter``; canopies_drake.systems.ft_filter imports it from here too.
+from canopies_drake.scenarios import FTFilterConfig
+
 #: Gravity in W (m/s²), the station's.
 GRAVITY_W = np.array([0.0, 0.0, -9.81])
-
-
-@dataclass
-class FTFilterConfig:
-    """Wrist F/T filter parameters (YAML-loadable: no string annotations in this module).
-
-    ``cutoff_hz``: low-pass cutoff [Hz] (gain 1/√2 there). ``threshold_sigma``: k, the contact
-    threshold in standard deviations of the contact-free calibration window, plus
-    ``force_floor`` [N] / ``torque_floor`` [N·m]. ``hysteresis``: the release threshold as a
-    fraction of the contact threshold. ``min_contact_time`` / ``min_release_time`` [s]: how long
-    the condition must hold to enter / leave contact. ``added_mass_window`` [s]: how long the
-    system averages to weigh a grasped payload of unknown mass. ``warmup_time`` [s]: no contact
-    is reported this long after initialization, while the sensor and the low-pass settle (the
-    simulated station starts unloaded and rings for about 0.2 s).
-    """
-
-    cutoff_hz: float = 20.0
-    threshold_sigma: float = 4.5
-    force_floor: float = 0.1
-    torque_floor: float = 0.01
-    hysteresis: float = 0.5
-    min_contact_time: float = 0.01
-    min_release_time: float = 0.05
-    added_mass_window: float = 0.2
-    warmup_time: float = 0.25
-
-    def validate(self) -> None:
-        if not self.cutoff_hz > 0:
-            raise ValueError(f"cutoff_hz: expected a positive frequency [Hz], got {self.cutoff_hz}")
-        if not self.threshold_sigma > 0:
-            raise ValueError(f"threshold_sigma: expected > 0, got {self.threshold_sigma}")
-        if self.force_floor < 0 or self.torque_floor < 0:
-            raise ValueError("force_floor/torque_floor: expected >= 0")
-        if not 0 < self.hysteresis <= 1:
-            raise ValueError(f"hysteresis: expected 0 < hysteresis <= 1, got {self.hysteresis}")
-        if self.min_contact_time < 0 or self.min_release_time < 0:
-            raise ValueError("min_contact_time/min_release_time: expected >= 0 s")
-        if self.warmup_time < 0:
-            raise ValueError(f"warmup_time: expected >= 0 s, got {self.warmup_time}")
-        if not self.added_mass_window > 0:
-            raise ValueError(f"added_mass_window: expected > 0 s, got {self.added_mass_window}")
 
 
 # --- payload ------------------------------------------------------------------------------------

@@ -18,11 +18,22 @@ from canopies_drake.joint_order import (
     ARM_JOINTS,
     COMMANDED_VELOCITIES,
     MEASURED_JOINTS,
+    SIDES,
     TORSO_JOINTS,
 )
-from canopies_drake.systems.human_operator import Push
 
 INF = math.inf
+
+#: The rendered cameras, each an optical frame of the robot model
+#: (:data:`canopies_drake.systems.perception.CAMERA_FRAMES`).
+CAMERAS = ("head", "left_wrist", "right_wrist")
+
+
+def _require(key: str, value: float, ok: bool, expected: str) -> None:
+    """Raises ValueError ``key: expected <expected>, got <value>`` unless ``value`` is finite
+    and ``ok`` (the range check, which NaN fails anyway)."""
+    if not (math.isfinite(value) and ok):
+        raise ValueError(f"{key}: expected {expected}, got {value}")
 
 
 @dataclass
@@ -499,8 +510,10 @@ class VineyardConfig:
 
 @dataclass
 class HarvestConfig:
-    """Parameters of the harvest FSM (m, s). Box poses are in the base frame B."""
+    """Parameters of the harvest FSM (m, s). Box poses are in the base frame B. ``period``
+    [s]: the FSM's update period."""
 
+    period: float = 0.02
     pre_grasp_distance: float = 0.12
     view_distance: float = 0.22
     #: Time for the head to turn to the row before the first head-camera detection [s].
@@ -522,6 +535,7 @@ class HarvestConfig:
             value = getattr(self, f.name)
             if isinstance(value, float) and not value > 0:
                 raise ValueError(f"{f.name}: expected a positive number, got {value}")
+        _require("period", self.period, self.period > 0, "a positive finite time in s")
         if len(self.head_position) not in (0, 2):
             raise ValueError("head_position: expected [] or [pan, tilt] in rad")
         for key in ("box_pre_release_B", "box_release_B"):
@@ -530,18 +544,245 @@ class HarvestConfig:
 
 
 @dataclass
+class FTFilterConfig:
+    """Wrist F/T filter parameters (:mod:`canopies_drake.ft_filter`).
+
+    ``cutoff_hz``: low-pass cutoff [Hz] (gain 1/√2 there). ``threshold_sigma``: k, the contact
+    threshold in standard deviations of the contact-free calibration window, plus
+    ``force_floor`` [N] / ``torque_floor`` [N·m]. ``hysteresis``: the release threshold as a
+    fraction of the contact threshold. ``min_contact_time`` / ``min_release_time`` [s]: how long
+    the condition must hold to enter / leave contact. ``added_mass_window`` [s]: how long the
+    system averages to weigh a grasped payload of unknown mass. ``warmup_time`` [s]: no contact
+    is reported this long after initialization, while the sensor and the low-pass settle (the
+    simulated station starts unloaded and rings for about 0.2 s).
+    """
+
+    cutoff_hz: float = 20.0
+    threshold_sigma: float = 4.5
+    force_floor: float = 0.1
+    torque_floor: float = 0.01
+    hysteresis: float = 0.5
+    min_contact_time: float = 0.01
+    min_release_time: float = 0.05
+    added_mass_window: float = 0.2
+    warmup_time: float = 0.25
+
+    def validate(self) -> None:
+        _require("cutoff_hz", self.cutoff_hz, self.cutoff_hz > 0, "a positive frequency in Hz")
+        _require(
+            "threshold_sigma", self.threshold_sigma, self.threshold_sigma > 0, "a number k > 0"
+        )
+        for key, unit in (
+            ("force_floor", "N"),
+            ("torque_floor", "N·m"),
+            ("min_contact_time", "s"),
+            ("min_release_time", "s"),
+            ("warmup_time", "s"),
+        ):
+            value = getattr(self, key)
+            _require(key, value, value >= 0, f"a finite number >= 0 in {unit}")
+        _require("hysteresis", self.hysteresis, 0 < self.hysteresis <= 1, "0 < hysteresis <= 1")
+        _require(
+            "added_mass_window",
+            self.added_mass_window,
+            self.added_mass_window > 0,
+            "a positive finite time in s",
+        )
+
+
+@dataclass
+class OperatorConfig:
+    """How the simulated operator guides a tool
+    (:class:`canopies_drake.systems.human_operator.HumanOperator`).
+
+    ``reaction_delay`` [s]: from the help request to the grab. ``stiffness`` [N/m],
+    ``damping`` [N·s/m], ``max_force`` [N]: the bounded spring–damper toward the target.
+    ``tolerance`` [m], ``release_speed`` [m/s], ``release_hold`` [s]: the operator lets go after
+    the tool has been within ``tolerance`` of the target and slower than ``release_speed`` for
+    ``release_hold``.
+    """
+
+    reaction_delay: float = 2.0
+    stiffness: float = 60.0
+    damping: float = 20.0
+    max_force: float = 15.0
+    tolerance: float = 0.015
+    release_speed: float = 0.02
+    release_hold: float = 0.3
+
+    def validate(self) -> None:
+        for key, unit in (("reaction_delay", "s"), ("damping", "N·s/m"), ("release_hold", "s")):
+            value = getattr(self, key)
+            _require(key, value, value >= 0, f"a finite number >= 0 in {unit}")
+        for key, unit in (
+            ("stiffness", "N/m"),
+            ("max_force", "N"),
+            ("tolerance", "m"),
+            ("release_speed", "m/s"),
+        ):
+            value = getattr(self, key)
+            _require(key, value, value > 0, f"a finite number > 0 in {unit}")
+
+
+@dataclass
+class Push:
+    """A scripted push on ``side``'s tool at its TCP over [t_start, t_end) (simulation time, s):
+    force ``force_W`` [N] and torque ``torque_W`` [N·m], both in W. With ``toward_W`` (a point
+    in W, m) the operator instead pulls the tool toward that point with the guidance law
+    (stiffness, damping, ``max_force`` of :class:`OperatorConfig`), the way a person pushes a
+    tool at something: when a constraint stops the tool, the pull keeps pointing into it."""
+
+    t_start: float = 0.0
+    t_end: float = 0.0
+    side: str = "right"
+    force_W: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    torque_W: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    toward_W: list[float] = field(default_factory=list)
+
+    def validate(self) -> None:
+        if self.side not in SIDES:
+            raise ValueError(f"side: expected one of {SIDES}, got {self.side!r}")
+        if not self.t_end >= self.t_start:
+            raise ValueError(f"t_end: expected >= t_start = {self.t_start}, got {self.t_end}")
+        if len(self.force_W) != 3 or len(self.torque_W) != 3:
+            raise ValueError("force_W/torque_W: expected [x, y, z]")
+        if len(self.toward_W) not in (0, 3):
+            raise ValueError("toward_W: expected [] or a point [x, y, z] in W, m")
+
+    def wrench(self) -> np.ndarray:
+        """[f; τ] (6)."""
+        return np.concatenate((np.asarray(self.force_W, float), np.asarray(self.torque_W, float)))
+
+
+@dataclass
+class CameraConfig:
+    """One RGB-D camera: image size [px], horizontal field of view [deg] and ranges [m]."""
+
+    width: int = 640
+    height: int = 480
+    fov_x_deg: float = 69.0  # Intel RealSense D435 colour camera
+    clipping_near: float = 0.01
+    clipping_far: float = 10.0
+    depth_min: float = 0.07
+    depth_max: float = 5.0
+
+    def validate(self) -> None:
+        for key in ("width", "height"):
+            value = getattr(self, key)
+            if value < 8:
+                raise ValueError(f"{key}: expected >= 8 px, got {value}")
+        _require("fov_x_deg", self.fov_x_deg, 1.0 < self.fov_x_deg < 170.0, "1..170 deg")
+        ranges = (self.clipping_near, self.depth_min, self.depth_max, self.clipping_far)
+        if not (
+            all(math.isfinite(v) for v in ranges)
+            and 0 < self.clipping_near <= self.depth_min < self.depth_max <= self.clipping_far
+        ):
+            raise ValueError(
+                "clipping_near, depth_min, depth_max, clipping_far: expected finite "
+                "0 < clipping_near <= depth_min < depth_max <= clipping_far in m, got "
+                f"{', '.join(str(v) for v in ranges)}"
+            )
+
+    @property
+    def fov_y(self) -> float:
+        """Vertical field of view [rad] of square pixels with the horizontal ``fov_x_deg``."""
+        return 2 * math.atan(math.tan(math.radians(self.fov_x_deg) / 2) * self.height / self.width)
+
+
+def _wrist_camera() -> CameraConfig:
+    # A quarter of the pixels: the wrist camera looks from 0.2–0.5 m, where 424x240 suffices.
+    return CameraConfig(width=424, height=240)
+
+
+@dataclass
+class PerceptionConfig:
+    """The detector stand-in (:mod:`canopies_drake.systems.perception`): cameras, decision
+    threshold, timing and error model.
+
+    ``confidence_threshold``: a peduncle counts as found at this confidence or more (Fig. 14).
+    ``latency`` [s]: from taking a request to publishing its detections; ``period`` [s]: between
+    checks for a new request. A bunch with fewer than ``min_bunch_pixels`` visible berry pixels
+    is not detected. Noise acts on each reported 3-D point as an RGB-D sensor's error does: the
+    point's image coordinates get Gaussian ``pixel_noise_std`` [px] and its depth
+    ``depth_noise_std`` [m]; a visible bunch goes unreported with probability
+    ``miss_probability``; every draw comes from ``seed`` and the request id. The scripted
+    detector reports ``scripted_visible_confidence`` for a peduncle in view and
+    ``scripted_occluded_confidence`` for one behind a leaf.
+    """
+
+    head: CameraConfig = field(default_factory=CameraConfig)
+    left_wrist: CameraConfig = field(default_factory=_wrist_camera)
+    right_wrist: CameraConfig = field(default_factory=_wrist_camera)
+    renderer_name: str = "vtk"
+    confidence_threshold: float = 0.9
+    latency: float = 0.2
+    period: float = 0.05
+    min_bunch_pixels: int = 30
+    pixel_noise_std: float = 0.5
+    depth_noise_std: float = 0.003
+    miss_probability: float = 0.0
+    seed: int = 0
+    scripted_visible_confidence: float = 0.97
+    scripted_occluded_confidence: float = 0.3
+
+    def validate(self) -> None:
+        _require(
+            "confidence_threshold",
+            self.confidence_threshold,
+            0.0 < self.confidence_threshold <= 1.0,
+            "a confidence in (0, 1]",
+        )
+        _require("latency", self.latency, self.latency >= 0.0, "a finite time >= 0 in s")
+        _require("period", self.period, self.period > 0.0, "a positive finite time in s")
+        if self.min_bunch_pixels < 1:
+            raise ValueError(f"min_bunch_pixels: expected >= 1, got {self.min_bunch_pixels}")
+        for key, unit in (("pixel_noise_std", "px"), ("depth_noise_std", "m")):
+            value = getattr(self, key)
+            _require(key, value, value >= 0.0, f"a finite standard deviation >= 0 in {unit}")
+        for key in (
+            "miss_probability",
+            "scripted_visible_confidence",
+            "scripted_occluded_confidence",
+        ):
+            value = getattr(self, key)
+            _require(key, value, 0.0 <= value <= 1.0, "0..1")
+        if self.seed < 0:
+            raise ValueError(f"seed: expected an integer >= 0, got {self.seed}")
+        for name in CAMERAS:
+            try:
+                getattr(self, name).validate()
+            except ValueError as e:
+                raise ValueError(f"{name}.{e}") from None
+
+    def camera(self, name: str) -> CameraConfig:
+        check_camera(name)
+        return getattr(self, name)
+
+
+def check_camera(name: str) -> None:
+    """Raises ValueError unless ``name`` is one of :data:`CAMERAS`."""
+    if name not in CAMERAS:
+        raise ValueError(f"camera: expected one of {CAMERAS}, got {name!r}")
+
+
+@dataclass
 class LabConfig:
     """The laboratory experiments of Section 6.1 (``experiment: lab``): ``kind`` is ``safety``
     (6.1.1: a sinusoidal joint motion at the lowest level against the safety tasks),
     ``hand_guiding`` (6.1.2: scripted pushes on a hand-guided tool) or ``posture`` (6.1.3:
     pushes and releases under the admittance, with or without the posture level). ``guided``
-    lists the arms in hand-guiding mode; ``pushes`` are the operator's scripted pushes;
-    ``held`` names commanded velocities (:data:`canopies_drake.joint_order.COMMANDED_VELOCITIES`)
-    whose limits are zero for the run, as for a robot clamped on the bench."""
+    lists the arms in hand-guiding mode; ``pushes`` are the operator's scripted pushes, and
+    ``operator`` the guidance law of those ``toward_W`` a point (a lab operator leans in
+    harder than one guiding a tool to a peduncle: 150 N/m up to 30 N); ``held`` names
+    commanded velocities (:data:`canopies_drake.joint_order.COMMANDED_VELOCITIES`) whose limits
+    are zero for the run, as for a robot clamped on the bench."""
 
     kind: str = "safety"
     guided: list[str] = field(default_factory=list)
     pushes: list[Push] = field(default_factory=list)
+    operator: OperatorConfig = field(
+        default_factory=lambda: OperatorConfig(stiffness=150.0, max_force=30.0)
+    )
     held: list[str] = field(default_factory=list)
 
     def validate(self) -> None:
@@ -576,8 +817,16 @@ class Scenario:
     hierarchy: str = "figure11_admittance_posture"
     velocity_scale: float = 1.0
     harvest: HarvestConfig = field(default_factory=HarvestConfig)
+    #: The simulated operator who guides a tool when the harvest FSM asks for help (the lab's
+    #: is ``lab.operator``).
+    operator: OperatorConfig = field(default_factory=OperatorConfig)
     #: "rendered" (RgbdSensor label and depth images) or "scripted" (ground truth + flags).
     perception: str = "rendered"
+    #: The detector either way: cameras and error model (rendered), confidences (scripted),
+    #: threshold and timing (both).
+    perception_model: PerceptionConfig = field(default_factory=PerceptionConfig)
+    #: The wrist F/T filters of both arms; they sample every ``station.time_step``.
+    ft_filter: FTFilterConfig = field(default_factory=FTFilterConfig)
     lab: LabConfig = field(default_factory=LabConfig)
 
     def validate(self) -> None:
@@ -593,6 +842,12 @@ class Scenario:
             raise ValueError(f"perception: expected rendered or scripted, got {self.perception!r}")
         if not 0 < self.velocity_scale <= 1:
             raise ValueError(f"velocity_scale: expected 0 < scale <= 1, got {self.velocity_scale}")
+        nyquist = 0.5 / self.station.time_step
+        if not self.ft_filter.cutoff_hz < nyquist:
+            raise ValueError(
+                f"ft_filter.cutoff_hz: expected below the filters' Nyquist frequency "
+                f"0.5 / station.time_step = {nyquist:g} Hz, got {self.ft_filter.cutoff_hz}"
+            )
 
 
 def load_robot_config(filename: str | Path = CONFIGS_DIR / "robot.yaml") -> RobotConfig:

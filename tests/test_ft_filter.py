@@ -8,7 +8,6 @@ from pydrake.math import RollPitchYaw, RotationMatrix
 from canopies_drake.ft_filter import (
     GRAVITY_W,
     ContactDetector,
-    FTFilterConfig,
     LowPassFilter,
     PayloadEstimate,
     add_point_mass,
@@ -17,6 +16,7 @@ from canopies_drake.ft_filter import (
     external_wrench_W,
     identify_payload,
 )
+from canopies_drake.scenarios import FTFilterConfig
 
 MASS = 0.8
 COM_S = np.array([0.01, -0.02, -0.07])

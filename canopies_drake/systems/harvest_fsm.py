@@ -157,11 +157,13 @@ class HarvestFSM(LeafSystem):
     """The harvest state machine; see the module docstring.
 
     ``home_tcp_B`` maps each side to its home TCP pose (p (3), quat (4)) in the base frame B;
-    ``torso_B`` is a point on the torso axis in B (the approach origin).
+    ``torso_B`` is a point on the torso's yaw axis in B (the approach origin). Updates every
+    ``config.period`` s.
     """
 
-    def __init__(self, config: HarvestConfig, home_tcp_B: dict, torso_B, period: float = 0.02):
+    def __init__(self, config: HarvestConfig, home_tcp_B: dict, torso_B):
         super().__init__()
+        config.validate()
         self._config = config
         self._home_B = home_tcp_B
         self._torso_B = np.asarray(torso_B, float)
@@ -182,7 +184,7 @@ class HarvestFSM(LeafSystem):
         self._state = self.DeclareAbstractState(AbstractValue.Make(_State()))
         self._slot = int(self._state)  # the plain int, for the hot accessors
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
-        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(config.period, 0.0, self._update)
         # Every output but the head command is a function of the state alone: declared so,
         # the servos and filters that read them at every plant step reuse one value per update.
         state = {self.abstract_state_ticket(self._state)}
@@ -249,6 +251,10 @@ class HarvestFSM(LeafSystem):
             lambda c, out: out.set_value(self._get(c).events),
             state,
         )
+
+    @property
+    def config(self) -> HarvestConfig:
+        return self._config
 
     # -- helpers --------------------------------------------------------------------------
     def _get(self, context) -> _State:

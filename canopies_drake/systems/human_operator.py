@@ -13,17 +13,17 @@ the full 15 N from 25 cm away and less closer in. The operator lets go (zero wre
 tool is aligned, |p_target − p_WT| < ``tolerance`` with speed < ``release_speed``, for
 ``release_hold`` without interruption, and stays off until a new help request.
 
-Scripted mode (Section 6.1.2): a list of :class:`Push` windows, applied whether or not help was
-asked, reproduces the lab test where the operator pushes the right tool toward the other arm,
-the torso/head and the base; :func:`lab_push_sequence` builds that sequence.
+Scripted mode (Section 6.1.2): a list of :class:`~canopies_drake.scenarios.Push` windows,
+applied whether or not help was asked, reproduces the lab test where the operator pushes the
+right tool toward the other arm, the torso/head and the base; :func:`lab_push_sequence` builds
+that sequence.
 
-No ``from __future__ import annotations`` here: :class:`OperatorConfig` and :class:`Push` are
-meant to be loaded with ``pydrake.common.yaml.yaml_load_typed``, which needs real annotations.
+The configs, :class:`~canopies_drake.scenarios.OperatorConfig` and ``Push``, are typed
+scenario configs (the scenario's ``operator``, ``lab.operator`` and ``lab.pushes``).
 """
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -31,6 +31,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from canopies_drake.joint_order import SIDES
+from canopies_drake.scenarios import OperatorConfig, Push
 
 __all__ = [
     "GUIDING",
@@ -38,8 +39,7 @@ __all__ = [
     "RELEASED",
     "WAITING",
     "HumanOperator",
-    "OperatorConfig",
-    "Push",
+    "Push",  # re-exported: bench/safety_campaign.py, tests/integration import it from here
     "lab_push_sequence",
 ]
 
@@ -48,64 +48,6 @@ IDLE, WAITING, GUIDING, RELEASED = 0.0, 1.0, 2.0, 3.0
 
 # Tick times are k·period in floating point; windows and delays compare with this slack.
 _TIME_EPS = 1e-9
-
-
-@dataclass
-class OperatorConfig:
-    """How the simulated operator guides a tool.
-
-    ``reaction_delay`` [s]: from the help request to the grab. ``stiffness`` [N/m],
-    ``damping`` [N·s/m], ``max_force`` [N]: the bounded spring–damper toward the target.
-    ``tolerance`` [m], ``release_speed`` [m/s], ``release_hold`` [s]: the operator lets go after
-    the tool has been within ``tolerance`` of the target and slower than ``release_speed`` for
-    ``release_hold``.
-    """
-
-    reaction_delay: float = 2.0
-    stiffness: float = 60.0
-    damping: float = 20.0
-    max_force: float = 15.0
-    tolerance: float = 0.015
-    release_speed: float = 0.02
-    release_hold: float = 0.3
-
-    def validate(self) -> None:
-        for name in ("reaction_delay", "damping", "release_hold"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name}: expected >= 0, got {getattr(self, name)}")
-        for name in ("stiffness", "max_force", "tolerance", "release_speed"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}: expected > 0, got {getattr(self, name)}")
-
-
-@dataclass
-class Push:
-    """A scripted push on ``side``'s tool at its TCP over [t_start, t_end) (simulation time, s):
-    force ``force_W`` [N] and torque ``torque_W`` [N·m], both in W. With ``toward_W`` (a point
-    in W, m) the operator instead pulls the tool toward that point with the guidance law
-    (stiffness, damping, ``max_force`` of :class:`OperatorConfig`), the way a person pushes a
-    tool at something: when a constraint stops the tool, the pull keeps pointing into it."""
-
-    t_start: float = 0.0
-    t_end: float = 0.0
-    side: str = "right"
-    force_W: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
-    torque_W: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
-    toward_W: list[float] = field(default_factory=list)
-
-    def validate(self) -> None:
-        if self.side not in SIDES:
-            raise ValueError(f"side: expected one of {SIDES}, got {self.side!r}")
-        if not self.t_end >= self.t_start:
-            raise ValueError(f"t_end: expected >= t_start = {self.t_start}, got {self.t_end}")
-        if len(self.force_W) != 3 or len(self.torque_W) != 3:
-            raise ValueError("force_W/torque_W: expected [x, y, z]")
-        if len(self.toward_W) not in (0, 3):
-            raise ValueError("toward_W: expected [] or a point [x, y, z] in W, m")
-
-    def wrench(self) -> np.ndarray:
-        """[f; τ] (6)."""
-        return np.concatenate((np.asarray(self.force_W, float), np.asarray(self.torque_W, float)))
 
 
 def lab_push_sequence(

@@ -39,7 +39,7 @@ Every random draw (misses, pixel and depth noise) comes from a generator seeded 
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -62,18 +62,16 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageLabel16I, RgbdSensor
 
+from canopies_drake.scenarios import CAMERAS, CameraConfig, PerceptionConfig, check_camera
 from canopies_drake.station.vineyard import BERRY_RADII, P_PG, PEDUNCLE_LENGTH
 from canopies_drake.systems import SharedWhenCopied
 
 __all__ = [
-    "CAMERAS",
     "CAMERA_FRAMES",
     "PEDUNCLE_RADIUS",
     "BunchLabels",
-    "CameraConfig",
     "Detection",
     "Perception",
-    "PerceptionConfig",
     "PerceptionRequest",
     "RenderScene",
     "ScriptedBunch",
@@ -88,7 +86,6 @@ __all__ = [
     "expected_peduncle_pixels",
 ]
 
-CAMERAS = ("head", "left_wrist", "right_wrist")
 #: The robot model's optical frame of each camera (z forward, x right, y down).
 CAMERA_FRAMES = {
     "head": "head_camera_optical",
@@ -99,97 +96,6 @@ PEDUNCLE_RADIUS = 0.006  # m, the stem cylinder of canopies_drake.station.vineya
 _BERRY_RADIUS = BERRY_RADII[0]
 #: Tolerance on "latency has elapsed" against the float sum of update periods.
 _TIME_EPS = 1e-9
-
-
-# --- Configuration (plain dataclasses, loadable with yaml_load_typed) ---------------------------
-
-
-@dataclass
-class CameraConfig:
-    """One RGB-D camera: image size [px], horizontal field of view [deg] and ranges [m]."""
-
-    width: int = 640
-    height: int = 480
-    fov_x_deg: float = 69.0  # Intel RealSense D435 colour camera
-    clipping_near: float = 0.01
-    clipping_far: float = 10.0
-    depth_min: float = 0.07
-    depth_max: float = 5.0
-
-    def validate(self) -> None:
-        if self.width < 8 or self.height < 8:
-            raise ValueError(f"width, height: expected >= 8 px, got {self.width}x{self.height}")
-        if not 1.0 < self.fov_x_deg < 170.0:
-            raise ValueError(f"fov_x_deg: expected 1..170 deg, got {self.fov_x_deg}")
-        if not 0 < self.clipping_near <= self.depth_min < self.depth_max <= self.clipping_far:
-            raise ValueError(
-                "clipping_near, depth_min, depth_max, clipping_far: expected "
-                "0 < clipping_near <= depth_min < depth_max <= clipping_far"
-            )
-
-    @property
-    def fov_y(self) -> float:
-        """Vertical field of view [rad] of square pixels with the horizontal ``fov_x_deg``."""
-        return 2 * math.atan(math.tan(math.radians(self.fov_x_deg) / 2) * self.height / self.width)
-
-
-def _wrist_camera() -> CameraConfig:
-    # A quarter of the pixels: the wrist camera looks from 0.2–0.5 m, where 424x240 suffices.
-    return CameraConfig(width=424, height=240)
-
-
-@dataclass
-class PerceptionConfig:
-    """The detector stand-in: cameras, decision threshold, timing and error model.
-
-    Noise acts on each reported 3-D point as an RGB-D sensor's error does: the point's image
-    coordinates get Gaussian ``pixel_noise_std`` [px] and its depth ``depth_noise_std`` [m];
-    a visible bunch goes unreported with probability ``miss_probability``.
-    """
-
-    head: CameraConfig = field(default_factory=CameraConfig)
-    left_wrist: CameraConfig = field(default_factory=_wrist_camera)
-    right_wrist: CameraConfig = field(default_factory=_wrist_camera)
-    renderer_name: str = "vtk"
-    confidence_threshold: float = 0.9  # Fig. 14: a peduncle counts only at >= 0.9
-    latency: float = 0.2  # s from taking the request to publishing its detections
-    period: float = 0.05  # s between checks for a new request
-    min_bunch_pixels: int = 30  # fewer visible berry pixels: the bunch is not detected
-    pixel_noise_std: float = 0.5
-    depth_noise_std: float = 0.003
-    miss_probability: float = 0.0
-    seed: int = 0
-
-    def validate(self) -> None:
-        if not 0.0 < self.confidence_threshold <= 1.0:
-            raise ValueError(
-                f"confidence_threshold: expected (0, 1], got {self.confidence_threshold}"
-            )
-        if self.latency < 0.0 or self.period <= 0.0:
-            raise ValueError(
-                f"latency, period: expected latency >= 0 and period > 0 s, "
-                f"got {self.latency}, {self.period}"
-            )
-        if self.min_bunch_pixels < 1:
-            raise ValueError(f"min_bunch_pixels: expected >= 1, got {self.min_bunch_pixels}")
-        if self.pixel_noise_std < 0.0 or self.depth_noise_std < 0.0:
-            raise ValueError("pixel_noise_std, depth_noise_std: expected >= 0")
-        if not 0.0 <= self.miss_probability <= 1.0:
-            raise ValueError(f"miss_probability: expected 0..1, got {self.miss_probability}")
-        for name in CAMERAS:
-            try:
-                getattr(self, name).validate()
-            except ValueError as e:
-                raise ValueError(f"{name}.{e}") from None
-
-    def camera(self, name: str) -> CameraConfig:
-        _check_camera(name)
-        return getattr(self, name)
-
-
-def _check_camera(name: str) -> None:
-    if name not in CAMERAS:
-        raise ValueError(f"camera: expected one of {CAMERAS}, got {name!r}")
 
 
 # --- Messages ------------------------------------------------------------------------------------
@@ -203,7 +109,7 @@ class PerceptionRequest:
     camera: str
 
     def __post_init__(self):
-        _check_camera(self.camera)
+        check_camera(self.camera)
         if int(self.request_id) != self.request_id or self.request_id <= 0:
             raise ValueError(f"request_id: expected a positive integer, got {self.request_id!r}")
 
@@ -599,6 +505,10 @@ class _RequestPipeline(LeafSystem):
         )
         self.DeclarePeriodicUnrestrictedUpdateEvent(config.period, 0.0, self._update)
 
+    @property
+    def config(self) -> PerceptionConfig:
+        return self._config
+
     def _detect(self, context, request: PerceptionRequest) -> list[Detection]:
         raise NotImplementedError
 
@@ -748,7 +658,7 @@ class ScriptedPerception(_RequestPipeline):
         super().__init__(config)
         self._table = {}
         for camera, bunches in table.items():
-            _check_camera(camera)
+            check_camera(camera)
             self._table[camera] = {
                 name: entry if isinstance(entry, ScriptedBunch) else ScriptedBunch(*entry)
                 for name, entry in bunches.items()
@@ -760,13 +670,19 @@ class ScriptedPerception(_RequestPipeline):
         bunches,
         config: PerceptionConfig | None = None,
         *,
-        visible_confidence: float = 0.97,
-        occluded_confidence: float = 0.3,
+        visible_confidence: float | None = None,
+        occluded_confidence: float | None = None,
         cameras=CAMERAS,
     ) -> "ScriptedPerception":
         """Every camera sees every bunch (``BunchConfig``s) at its true grasp point; an
         ``occluded`` bunch's peduncle gets ``occluded_confidence``, the others
-        ``visible_confidence``."""
+        ``visible_confidence`` (by default the config's ``scripted_occluded_confidence`` and
+        ``scripted_visible_confidence``)."""
+        config = config or PerceptionConfig()
+        if visible_confidence is None:
+            visible_confidence = config.scripted_visible_confidence
+        if occluded_confidence is None:
+            occluded_confidence = config.scripted_occluded_confidence
         row = {
             b.name: ScriptedBunch(
                 tuple(np.add(b.peduncle_top, P_PG)),

@@ -6,9 +6,9 @@ from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from canopies_drake.scenarios import BunchConfig, HarvestConfig
+from canopies_drake.scenarios import BunchConfig, HarvestConfig, PerceptionConfig
 from canopies_drake.systems.harvest_fsm import HarvestFSM, Phase
-from canopies_drake.systems.perception import PerceptionConfig, ScriptedPerception
+from canopies_drake.systems.perception import ScriptedPerception
 
 SIDES = ("left", "right")
 HOME_B = {

@@ -10,7 +10,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 
-from canopies_drake.scenarios import load_scenario, resolve
+from canopies_drake.scenarios import OperatorConfig, Push, load_scenario, resolve
 from canopies_drake.station.sim_station import make_simulated_station
 from canopies_drake.systems.human_operator import (
     GUIDING,
@@ -18,8 +18,6 @@ from canopies_drake.systems.human_operator import (
     RELEASED,
     WAITING,
     HumanOperator,
-    OperatorConfig,
-    Push,
     lab_push_sequence,
 )
 

@@ -11,14 +11,12 @@ from pydrake.geometry import Role
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from canopies_drake.scenarios import load_robot_config, load_scenario
+from canopies_drake.scenarios import CAMERAS, PerceptionConfig, load_robot_config, load_scenario
 from canopies_drake.station.sim_station import make_simulated_station
 from canopies_drake.station.vineyard import BERRY_RADII, P_PG, PEDUNCLE_LENGTH
 from canopies_drake.systems.perception import (
     CAMERA_FRAMES,
-    CAMERAS,
     Detection,
-    PerceptionConfig,
     PerceptionRequest,
     ScriptedBunch,
     ScriptedPerception,

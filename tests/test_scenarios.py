@@ -1,0 +1,228 @@
+"""The tunables of the layers as scenario fields: ``--set`` overrides reach the built systems,
+bad values name the key, and the defaults are the constants the diagram used to hard-code."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from canopies_drake import diagram
+from canopies_drake.config import ConfigError
+from canopies_drake.kinematics import RobotKinematics
+from canopies_drake.scenarios import (
+    FTFilterConfig,
+    OperatorConfig,
+    PerceptionConfig,
+    Scenario,
+    load_scenario,
+    resolve,
+    scenario_path,
+)
+from canopies_drake.systems.ft_filter import WristFTFilter
+
+HARVEST = "semi_autonomous_harvest"  # rendered perception, one occluded bunch
+LAB = "hand_guiding_validation"  # pushes toward points: the lab operator's guidance law
+
+
+def _leaves(prefix: str, schema) -> list[tuple[str, type]]:
+    """(dotted path, type) of every scalar field under ``prefix`` of dataclass ``schema``."""
+    leaves = []
+    for f in dataclasses.fields(schema):
+        if dataclasses.is_dataclass(f.type):
+            leaves += _leaves(f"{prefix}.{f.name}", f.type)
+        else:
+            leaves.append((f"{prefix}.{f.name}", f.type))
+    return leaves
+
+
+NEW_FIELDS = [("harvest.period", float)] + [
+    leaf
+    for prefix, schema in (
+        ("operator", OperatorConfig),
+        ("lab.operator", OperatorConfig),
+        ("perception_model", PerceptionConfig),
+        ("ft_filter", FTFilterConfig),
+    )
+    for leaf in _leaves(prefix, schema)
+]
+NUMERIC = [(path, tp) for path, tp in NEW_FIELDS if tp in (int, float)]
+
+
+def _get(obj, path: str):
+    for part in path.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def _other(value):
+    """A valid value other than the default ``value`` (half of it, or a small one)."""
+    if isinstance(value, str):
+        return f"{value}_2"
+    if isinstance(value, int):
+        return value // 2 if value > 1 else value + 1
+    return value / 2 if value else 0.1
+
+
+def _overrides(prefix: str) -> list[str]:
+    """``--set`` overrides of every new field under ``prefix``, each to another valid value."""
+    defaults = Scenario()
+    paths = [path for path, _ in NEW_FIELDS if path.startswith(prefix + ".")]
+    return [f"{path}={_other(_get(defaults, path))}" for path in paths]
+
+
+@pytest.mark.parametrize("path", [path for path, _ in NEW_FIELDS], ids=str)
+def test_each_new_field_takes_a_set_override(path):
+    value = _other(_get(Scenario(), path))
+    scenario = load_scenario(HARVEST, [f"{path}={value}"])
+    assert _get(scenario, path) == value
+
+
+def _bad_values():
+    for path, tp in NUMERIC:
+        yield from ((path, v) for v in ((".nan", ".inf", "-1.0") if tp is float else ("-1",)))
+    yield from [
+        ("perception_model.confidence_threshold", "1.5"),
+        ("perception_model.miss_probability", "1.5"),
+        ("perception_model.scripted_visible_confidence", "1.01"),
+        ("perception_model.scripted_occluded_confidence", "2"),
+        ("perception_model.head.fov_x_deg", "170"),
+        ("perception_model.head.depth_max", "20.0"),  # beyond clipping_far
+        ("perception_model.right_wrist.height", "4"),
+        ("ft_filter.hysteresis", "1.5"),
+        ("ft_filter.cutoff_hz", "50.0"),  # the Nyquist frequency of the 10 ms filter
+    ]
+
+
+@pytest.mark.parametrize(("path", "value"), list(_bad_values()), ids=str)
+def test_a_bad_value_is_one_line_naming_the_file_and_key(path, value):
+    with pytest.raises(ConfigError) as e:
+        load_scenario(HARVEST, [f"{path}={value}"])
+    message = str(e.value)
+    parent, name = path.rsplit(".", 1)
+    assert "\n" not in message
+    assert message.startswith(str(scenario_path(HARVEST)))
+    # The camera ranges are checked together: "...head.clipping_near, depth_min, ...: expected".
+    assert f" {parent}." in message and name in message.split(": expected")[0], message
+    assert "expected" in message and "got" in message, message
+
+
+def test_defaults_are_the_constants_the_diagram_used():
+    s = Scenario()
+    assert s.operator == OperatorConfig(
+        reaction_delay=2.0,
+        stiffness=60.0,
+        damping=20.0,
+        max_force=15.0,
+        tolerance=0.015,
+        release_speed=0.02,
+        release_hold=0.3,
+    )
+    assert s.lab.operator == dataclasses.replace(s.operator, stiffness=150.0, max_force=30.0)
+    assert s.harvest.period == 0.02
+    p = s.perception_model
+    assert (p.confidence_threshold, p.latency, p.period, p.min_bunch_pixels) == (0.9, 0.2, 0.05, 30)
+    assert (p.pixel_noise_std, p.depth_noise_std, p.miss_probability, p.seed) == (0.5, 0.003, 0, 0)
+    assert (p.scripted_visible_confidence, p.scripted_occluded_confidence) == (0.97, 0.3)
+    assert (p.head.width, p.head.height, p.left_wrist.width, p.right_wrist.height) == (
+        640,
+        480,
+        424,
+        240,
+    )
+    f = s.ft_filter
+    assert (f.cutoff_hz, f.threshold_sigma, f.force_floor, f.torque_floor) == (20, 4.5, 0.1, 0.01)
+    assert (f.hysteresis, f.min_contact_time, f.min_release_time) == (0.5, 0.01, 0.05)
+    assert (f.added_mass_window, f.warmup_time) == (0.2, 0.25)
+
+
+class _RecordingFilter(WristFTFilter):
+    """A WristFTFilter that keeps the thresholds and config it was built with."""
+
+    built: list = []
+
+    def __init__(self, robot, side, payload, thresholds, config=None, period=0.002):
+        super().__init__(robot, side, payload, thresholds, config, period)
+        self.built.append((thresholds, config, period))
+
+
+@pytest.fixture
+def recording_filters(monkeypatch):
+    monkeypatch.setattr(diagram, "WristFTFilter", _RecordingFilter)
+    monkeypatch.setattr(_RecordingFilter, "built", [])
+    return _RecordingFilter.built
+
+
+def _check_filters(built, scenario):
+    ft, wrist = scenario.ft_filter, scenario.station.wrist_ft
+    assert len(built) == 2
+    std = np.array([wrist.force_noise_std] * 3 + [wrist.torque_noise_std] * 3)
+    floor = np.array([ft.force_floor] * 3 + [ft.torque_floor] * 3)
+    for thresholds, config, period in built:
+        assert config == ft and period == scenario.station.time_step
+        np.testing.assert_allclose(thresholds.threshold, ft.threshold_sigma * std + floor)
+
+
+def test_harvest_overrides_reach_the_built_systems(recording_filters):
+    overrides = []
+    for prefix in ("operator", "perception_model", "ft_filter"):
+        overrides += _overrides(prefix)
+    scenario = load_scenario(HARVEST, overrides + ["harvest.period=0.04"])
+    assert scenario.operator != OperatorConfig() and scenario.ft_filter != FTFilterConfig()
+    h = diagram.build_harvest_diagram(scenario)
+    assert h.systems["human_operator"].config == scenario.operator
+    assert h.systems["perception"].config == scenario.perception_model
+    assert h.systems["harvest_fsm"].config.period == 0.04
+    _check_filters(recording_filters, scenario)
+    for name in ("head", "left_wrist", "right_wrist"):
+        camera = scenario.perception_model.camera(name)
+        core = h.diagram.GetSubsystemByName(f"camera_{name}").default_depth_render_camera().core()
+        intrinsics = core.intrinsics()
+        assert (intrinsics.width(), intrinsics.height()) == (camera.width, camera.height)
+        np.testing.assert_allclose(intrinsics.fov_y(), camera.fov_y)
+        assert core.renderer_name() == scenario.perception_model.renderer_name
+        assert core.clipping().far() == camera.clipping_far
+
+
+def test_lab_overrides_reach_the_built_systems(recording_filters):
+    scenario = load_scenario(LAB, _overrides("lab.operator") + _overrides("ft_filter"))
+    assert scenario.lab.operator != Scenario().lab.operator
+    h = diagram.build_lab_diagram(scenario)
+    assert h.systems["human_operator"].config == scenario.lab.operator
+    _check_filters(recording_filters, scenario)
+
+
+def test_scripted_perception_and_fsm_timing_come_from_the_scenario():
+    """The scripted detector reports the scenario's confidence for the occluded bunch, judged
+    by the scenario's threshold, after its latency; the FSM acts on it at its own period."""
+    scenario = load_scenario(
+        HARVEST,
+        [
+            "perception=scripted",
+            "perception_model.scripted_occluded_confidence=0.42",
+            "perception_model.confidence_threshold=0.4",
+            "perception_model.latency=0.0",
+            "harvest.head_settle_time=0.1",
+            "harvest.period=0.07",
+        ],
+    )
+    h = diagram.build_harvest_diagram(scenario)
+    simulator = Simulator(h.diagram)
+    simulator.AdvanceTo(0.3)
+    context = h.systems["harvest_fsm"].GetMyContextFromRoot(simulator.get_context())
+    events = h.systems["harvest_fsm"].GetOutputPort("events").Eval(context)
+    # Request 2 at the first FSM update after 0.1 s (0.14), taken by perception at 0.15 and
+    # published at once; the FSM sees it at its next update, 0.21 (not on the 0.02 s grid).
+    (grasp,) = [e for e in events if e.phase == "pre_grasp"]
+    assert grasp.time == pytest.approx(0.21)
+    detail = dict(grasp.detail)
+    assert detail["camera"] == "head" and detail["confidence"] == 0.42
+
+
+def test_the_fsm_approaches_from_the_models_torso_axis():
+    """The approach origin, once the diagram's constant [-0.25, 0, 1] (only x, y count), is the
+    model's torso yaw axis."""
+    robot, _ = resolve(Scenario())
+    plant = RobotKinematics(robot).plant
+    p_B = diagram.torso_axis_in_base(plant, plant.GetModelInstanceByName("canopies_robot"))
+    np.testing.assert_array_equal(p_B[:2], [-0.25, 0.0])
