@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from canopies_drake.joint_order import NUM_COMMANDED
+from canopies_drake.joint_order import COMMANDED_VELOCITIES, NUM_COMMANDED
 from canopies_drake.scenarios import FaultMonitorConfig
 
 #: Every fault kind, in the order they are reported.
@@ -193,7 +193,8 @@ class FaultMonitor:
             beyond = abs(measured[j]) > abs(commanded[j]) or measured[j] * commanded[j] < 0
             kind = "overpowered" if beyond else "blocked"
             faults[kind] = (
-                f"command {j}: commanded {commanded[j]:+.4f}, measured {measured[j]:+.4f} "
+                f"{COMMANDED_VELOCITIES[j]}: commanded {commanded[j]:+.4f}, measured "
+                f"{measured[j]:+.4f} "
                 f"(leaky integrals over {self.config.divergence_time_constant} s)"
             )
         return faults, {
