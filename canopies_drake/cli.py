@@ -5,12 +5,18 @@
     canopies-drake list
     canopies-drake report DIR
     canopies-drake diagram SCENARIO [--out FILE.dot] [--depth N] [--set key.path=value ...]
+    canopies-drake campaign SPEC --out DIR [--runs N] [--workers N] [--engine local|ray]
+                       [--address ADDR] [--keep-runs] [--no-progress]
 
 SCENARIO is a name under ``configs/scenarios/`` (``list`` shows them) or a path to a scenario
 YAML file. Every ``--set`` override is YAML (``--set station.time_step=0.001``). Bad input
 prints one line naming the file or option, the key and the expected form, and exits with
 status 2. A run stopped by Ctrl-C (status 130) or by an error during the simulation (status 1)
 still writes its run folder, marked ``interrupted`` in ``summary.json``.
+
+``campaign`` runs a campaign spec (a name under ``configs/campaigns/`` or a YAML path; see
+:mod:`canopies_drake.campaign`) into DIR: ``results.parquet``, one row per run. Running the same
+command again resumes it; Ctrl-C (status 130) keeps every finished run's row.
 """
 
 from __future__ import annotations
@@ -68,6 +74,28 @@ def _parser() -> argparse.ArgumentParser:
         "--depth", type=int, default=1, help="subsystem depth to expand (1: the layers)"
     )
     add_overrides_argument(diagram)
+    campaign = commands.add_parser(
+        "campaign", help="run a campaign of seeded runs in parallel into a results table"
+    )
+    campaign.add_argument("spec", help="campaign name (configs/campaigns/NAME.yaml) or YAML path")
+    # Numbers are checked here, not by argparse, so that a bad one is one line (no usage).
+    campaign.add_argument(
+        "--out", metavar="DIR", help="campaign folder (created; the same one resumes)"
+    )
+    campaign.add_argument("--runs", metavar="N", help="number of runs (default: the spec's)")
+    campaign.add_argument("--workers", metavar="N", help="parallel workers (default: the CPUs)")
+    campaign.add_argument(
+        "--engine", default="local", metavar="{local,ray}", help="local processes or Ray"
+    )
+    campaign.add_argument(
+        "--address", metavar="ADDR", help="a Ray cluster's address (with --engine ray)"
+    )
+    campaign.add_argument(
+        "--keep-runs", action="store_true", help="write every run's folder, not only failures"
+    )
+    campaign.add_argument(
+        "--no-progress", action="store_true", help="no progress line (none unless stderr is a tty)"
+    )
     return parser
 
 
@@ -228,6 +256,90 @@ def _run(args) -> int:
     return 0
 
 
+# --- campaign --------------------------------------------------------------------------------
+
+
+def _duration(seconds: float) -> str:
+    seconds = round(seconds)
+    h, rest = divmod(seconds, 3600)
+    return f"{h}h{rest // 60:02d}m" if h else f"{rest // 60}m{rest % 60:02d}s"
+
+
+class CampaignProgressLine:
+    """One line on ``stream``: runs done of the total, how many failed, the ETA."""
+
+    def __init__(self, stream=sys.stderr):
+        self._stream = stream
+
+    def __call__(self, p) -> None:
+        eta = "" if p.eta_s is None else f", ~{_duration(p.eta_s)} left"
+        self._stream.write(f"\r{p.done}/{p.total} runs done, {p.failed} failed{eta}   ")
+        self._stream.flush()
+
+    def close(self) -> None:
+        self._stream.write("\n")
+        self._stream.flush()
+
+
+def _positive(option: str, text: str | None) -> int | None:
+    if text is None:
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise ConfigError(f"{option}: expected a positive integer, got {text!r}")
+    return value
+
+
+def _campaign(args) -> int:
+    from canopies_drake.campaign import CampaignInterrupted, load_campaign, run_campaign
+    from canopies_drake.campaign.local import WorkerStartError
+    from canopies_drake.campaign.ray_engine import RayMissing
+
+    try:
+        if args.out is None:
+            raise ConfigError("--out: required, the campaign folder (e.g. --out campaigns/x)")
+        runs = _positive("--runs", args.runs)
+        workers = _positive("--workers", args.workers)
+        spec = load_campaign(args.spec, runs=runs)
+    except ConfigError as e:
+        return _error(e)
+    bar = None if args.no_progress or not sys.stderr.isatty() else CampaignProgressLine()
+    try:
+        outcome = run_campaign(
+            spec,
+            args.out,
+            workers=workers,
+            engine=args.engine,
+            address=args.address,
+            keep_runs=args.keep_runs,
+            progress=bar,
+        )
+    except (ConfigError, RayMissing) as e:
+        return _error(e)
+    except WorkerStartError as e:
+        if bar is not None:
+            bar.close()
+        print(f"canopies-drake: {e}", file=sys.stderr)
+        return 1
+    except CampaignInterrupted as e:
+        if bar is not None:
+            bar.close()
+        print(f"canopies-drake: {e}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if bar is not None:
+        bar.close()
+    failed = outcome.rows - outcome.passed
+    print(
+        f"campaign: {outcome.rows} runs ({outcome.passed} passed, {failed} failed, "
+        f"{outcome.errors} with an error; {outcome.session} run now)"
+    )
+    print(f"  results: {outcome.table}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "list":
@@ -247,6 +359,8 @@ def main(argv: list[str] | None = None) -> int:
         except (ConfigError, OSError) as e:
             return _error(e)
         return 0
+    if args.command == "campaign":
+        return _campaign(args)
     return _run(args)
 
 
