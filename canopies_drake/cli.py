@@ -3,7 +3,7 @@
     canopies-drake run SCENARIO [--out DIR] [--name NAME] [--set key.path=value ...]
                        [--meshcat] [--no-recording] [--no-progress]
     canopies-drake list
-    canopies-drake report DIR
+    canopies-drake report DIR          (a run folder or a campaign folder)
     canopies-drake diagram SCENARIO [--out FILE.dot] [--depth N] [--set key.path=value ...]
     canopies-drake campaign SPEC --out DIR [--runs N] [--workers N] [--engine local|ray]
                        [--address ADDR] [--keep-runs] [--no-progress]
@@ -16,12 +16,15 @@ still writes its run folder, marked ``interrupted`` in ``summary.json``.
 
 ``campaign`` runs a campaign spec (a name under ``configs/campaigns/`` or a YAML path; see
 :mod:`canopies_drake.campaign`) into DIR: ``results.parquet``, one row per run. Running the same
-command again resumes it; Ctrl-C (status 130) keeps every finished run's row.
+command again resumes it; Ctrl-C (status 130) keeps every finished run's row. ``report DIR``
+on a campaign folder prints its pass rate, the rates per axis bin, the margins, the faults and
+the failures with their replay commands (:mod:`canopies_drake.campaign.report`).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -63,8 +66,12 @@ def _parser() -> argparse.ArgumentParser:
         "--no-progress", action="store_true", help="no progress bar (none unless stderr is a tty)"
     )
     commands.add_parser("list", help="list the scenarios under configs/scenarios/")
-    report = commands.add_parser("report", help="print a run folder's verdict and figures")
-    report.add_argument("folder", help="a run folder written by `canopies-drake run`")
+    report = commands.add_parser(
+        "report", help="print a run folder's verdict and figures, or a campaign's statistics"
+    )
+    report.add_argument(
+        "folder", help="a run folder (`canopies-drake run`) or a campaign folder (`campaign`)"
+    )
     diagram = commands.add_parser(
         "diagram", help="write the harvest diagram's Graphviz (Figure 2 of the paper)"
     )
@@ -165,9 +172,28 @@ def _value(value) -> str:
 
 
 def report(folder: str) -> str:
-    """The run folder's verdict, its summary's figures and its events, as text."""
-    from canopies_drake.analysis import format_verdict, load_run
+    """A run folder's verdict, its summary's figures and its events, or a campaign folder's
+    statistics (:func:`canopies_drake.analysis.format_campaign`), as text. A folder that is
+    neither raises RunDataError, one line."""
+    from canopies_drake.analysis import (
+        CAMPAIGN_FILES,
+        RUN_FILES,
+        RunDataError,
+        format_campaign,
+        format_verdict,
+        is_campaign_folder,
+        load_run,
+    )
 
+    path = Path(folder)
+    if is_campaign_folder(path):
+        return format_campaign(path)
+    if path.is_dir() and not any((path / f).exists() for f in RUN_FILES):
+        raise RunDataError(
+            f"{path} is neither a run folder nor a campaign folder (as a run folder it is "
+            f"incomplete: missing {', '.join(RUN_FILES)}; a campaign folder holds "
+            f"{' and '.join(CAMPAIGN_FILES[:2])})"
+        )
     run = load_run(folder)
     lines = [format_verdict(run)]
     interrupted = run.summary.get("interrupted")
@@ -340,6 +366,19 @@ def _campaign(args) -> int:
     return 0
 
 
+def _print(text: str) -> int:
+    """Prints ``text``; a reader that stops reading (``| head``) is not an error (status 0)."""
+    try:
+        sys.stdout.write(text + "\n")
+        sys.stdout.flush()
+    except BrokenPipeError:
+        # Python flushes stdout again at exit, into the same closed pipe: point it elsewhere.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "list":
@@ -349,10 +388,10 @@ def main(argv: list[str] | None = None) -> int:
         from canopies_drake.analysis import RunDataError
 
         try:
-            print(report(args.folder))
+            text = report(args.folder)
         except RunDataError as e:
             return _error(e)
-        return 0
+        return _print(text)
     if args.command == "diagram":
         try:
             print(_write_diagram(args))
