@@ -333,10 +333,18 @@ def _safety_figures(robot, context, arrays, h) -> dict:
 
 def help_sequence_ok(kinds: list[str]) -> bool:
     """Whether every help request in the event ``kinds`` is followed by the end of its guided
-    phase before any cut or release (bunches harvested autonomously before it do not count)."""
-    order = [k for k in kinds if k in ("help_request", "guided_end", "cut", "release")]
+    phase (``guided_end``, or ``guided_timeout`` when the bunch is given up) before any cut or
+    release; a request asked again (another ``help_request``) waits for the same end, and
+    bunches harvested autonomously before it do not count."""
+    ends = ("guided_end", "guided_timeout", "cut", "release")
+    order = [k for k in kinds if k == "help_request" or k in ends]
     requests = [i for i, k in enumerate(order) if k == "help_request"]
-    return bool(requests) and all(order[i + 1 : i + 2] == ["guided_end"] for i in requests)
+
+    def guided_to_its_end(i: int) -> bool:
+        end = next((k for k in order[i + 1 :] if k in ends), None)
+        return end in ("guided_end", "guided_timeout")
+
+    return bool(requests) and all(guided_to_its_end(i) for i in requests)
 
 
 def _harvest_summary(scenario, robot, station, context, arrays, events, h) -> dict:

@@ -525,6 +525,9 @@ class HarvestConfig:
     release_time: float = 1.0
     no_contact_time: float = 3.0
     guided_timeout: float = 120.0
+    #: Help requests for one bunch before it is skipped (each guided phase lasts at most
+    #: ``guided_timeout``).
+    help_attempts: int = 2
     box_pre_release_B: list[float] = field(default_factory=lambda: [0.30, 0.0, 0.98])
     box_release_B: list[float] = field(default_factory=lambda: [0.30, 0.0, 0.82])
     #: Head [pan, tilt] (rad) while harvesting; empty: aim the head camera at the bunches.
@@ -536,6 +539,10 @@ class HarvestConfig:
             if isinstance(value, float) and not value > 0:
                 raise ValueError(f"{f.name}: expected a positive number, got {value}")
         _require("period", self.period, self.period > 0, "a positive finite time in s")
+        if not 1 <= self.help_attempts <= 100:
+            raise ValueError(
+                f"help_attempts: expected 1..100 requests per bunch, got {self.help_attempts}"
+            )
         if len(self.head_position) not in (0, 2):
             raise ValueError("head_position: expected [] or [pan, tilt] in rad")
         for key in ("box_pre_release_B", "box_release_B"):
@@ -554,7 +561,12 @@ class FTFilterConfig:
     the condition must hold to enter / leave contact. ``added_mass_window`` [s]: how long the
     system averages to weigh a grasped payload of unknown mass. ``warmup_time`` [s]: no contact
     is reported this long after initialization, while the sensor and the low-pass settle (the
-    simulated station starts unloaded and rings for about 0.2 s).
+    simulated station starts unloaded and rings for about 0.2 s). ``zero_time`` [s]: over the
+    last this-long of the warm-up the robot holds still and the filter zeroes the sensor, as a
+    real robot does at start: the window's mean is the bias (whatever the payload model leaves)
+    and its spread sets the thresholds (k σ + floor); 0 keeps the thresholds it was given.
+    ``drift_time_constant`` [s]: out of contact, the bias follows the compensated reading that
+    slowly (a sensor's drift, a payload model's pose-dependent error); 0 freezes it.
     """
 
     cutoff_hz: float = 20.0
@@ -565,7 +577,9 @@ class FTFilterConfig:
     min_contact_time: float = 0.01
     min_release_time: float = 0.05
     added_mass_window: float = 0.2
-    warmup_time: float = 0.25
+    warmup_time: float = 0.5
+    zero_time: float = 0.35
+    drift_time_constant: float = 20.0
 
     def validate(self) -> None:
         _require("cutoff_hz", self.cutoff_hz, self.cutoff_hz > 0, "a positive frequency in Hz")
@@ -578,10 +592,18 @@ class FTFilterConfig:
             ("min_contact_time", "s"),
             ("min_release_time", "s"),
             ("warmup_time", "s"),
+            ("zero_time", "s"),
+            ("drift_time_constant", "s"),
         ):
             value = getattr(self, key)
             _require(key, value, value >= 0, f"a finite number >= 0 in {unit}")
         _require("hysteresis", self.hysteresis, 0 < self.hysteresis <= 1, "0 < hysteresis <= 1")
+        _require(
+            "zero_time",
+            self.zero_time,
+            self.zero_time <= self.warmup_time,
+            f"a time within the warm-up (<= warmup_time = {self.warmup_time} s)",
+        )
         _require(
             "added_mass_window",
             self.added_mass_window,

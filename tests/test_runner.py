@@ -24,6 +24,14 @@ def test_a_cut_before_the_guided_phase_ends_fails():
     assert not help_sequence_ok(["cut", "release"])  # no help asked: nothing to check
 
 
+def test_help_asked_again_or_given_up_is_a_valid_sequence():
+    again = ["help_request", "guided_timeout", "help_request", "guided_end", "cut", "release"]
+    assert help_sequence_ok(again)
+    given_up = ["help_request", "guided_timeout", "help_request", "guided_timeout"]
+    assert help_sequence_ok(given_up + ["help_request", "guided_end", "cut", "release"])
+    assert not help_sequence_ok(["help_request", "help_request", "cut", "guided_end"])
+
+
 def test_the_heap_is_frozen_only_while_simulating():
     assert gc.get_freeze_count() == 0
     with frozen_heap():

@@ -71,9 +71,13 @@ def _overrides(prefix: str) -> list[str]:
     return [f"{path}={_other(_get(defaults, path))}" for path in paths]
 
 
+#: Fields whose half would break a constraint with another field: a value that keeps it.
+OTHER_VALUES = {"ft_filter.warmup_time": 0.8}  # the zeroing window must fit in the warm-up
+
+
 @pytest.mark.parametrize("path", [path for path, _ in NEW_FIELDS], ids=str)
 def test_each_new_field_takes_a_set_override(path):
-    value = _other(_get(Scenario(), path))
+    value = OTHER_VALUES.get(path, _other(_get(Scenario(), path)))
     scenario = load_scenario(HARVEST, [f"{path}={value}"])
     assert _get(scenario, path) == value
 
@@ -133,7 +137,8 @@ def test_defaults_are_the_constants_the_diagram_used():
     f = s.ft_filter
     assert (f.cutoff_hz, f.threshold_sigma, f.force_floor, f.torque_floor) == (20, 4.5, 0.1, 0.01)
     assert (f.hysteresis, f.min_contact_time, f.min_release_time) == (0.5, 0.01, 0.05)
-    assert (f.added_mass_window, f.warmup_time) == (0.2, 0.25)
+    assert (f.added_mass_window, f.warmup_time) == (0.2, 0.5)
+    assert (f.zero_time, f.drift_time_constant) == (0.35, 20.0)  # zeroing (issue: F/T bias)
 
 
 class _RecordingFilter(WristFTFilter):

@@ -22,6 +22,17 @@ Whenever the payload model changes, the low-pass restarts at the newly compensat
 the model switch itself does not look like a contact. For ``config.warmup_time`` after
 initialization no contact is reported, while the sensor and the low-pass settle.
 
+Zeroing (``config.zero_time`` > 0). A real F/T sensor has an unknown bias, and its noise is
+whatever it is; a robot zeroes it at start. Over the last ``zero_time`` of the warm-up, while
+the robot holds still (a measured joint moving more than ``_STILL`` per update restarts the
+window), the filter averages its filtered compensated wrench: the mean is the
+detector's bias (the detector tests |w − mean|, and h_ext is w − mean), the spread sets the
+thresholds, k σ + floor (:func:`canopies_drake.ft_filter.calibrate_contact_thresholds`). Out of
+contact (and not weighing) the bias then follows the compensated wrench with time constant
+``config.drift_time_constant``: a sensor's slow drift, and the payload model's pose-dependent
+error as the arm moves. The ``thresholds`` the filter is built with hold until it has zeroed,
+and for good if the robot never held still for a window of ``_MIN_ZERO_SAMPLES``.
+
 A tick runs at the sensor rate, so the wrist pose comes from numba forward kinematics
 (:class:`WristKinematics`) and the arithmetic from one numba kernel over the
 :mod:`canopies_drake.ft_filter` steps.
@@ -68,8 +79,15 @@ __all__ = [
 
 # The filter's state vector, by offset: the low-pass [x_prev, y_prev] (12), the detector
 # [in contact, count] (2), the payload state (18), the updates left in the warm-up (1), the
-# filtered compensated wrench (6).
-_LPF0, _DETECTOR0, _PAYLOAD0, _WARMUP, _COMPENSATED0, _STATE_SIZE = 0, 12, 14, 32, 33, 39
+# filtered compensated wrench (6), then the detector's [mean, threshold, release] (3 x 6), the
+# zeroing window's [samples, Σ w, Σ w²] (13) and the last measured joints (19).
+_LPF0, _DETECTOR0, _PAYLOAD0, _WARMUP, _COMPENSATED0 = 0, 12, 14, 32, 33
+_FIELDS0, _ZERO0, _Q0, _STATE_SIZE = 39, 57, 70, 89
+_FIELDS = slice(_FIELDS0, _ZERO0)
+#: A measured joint moving more than this per update [rad or m] is not holding still.
+_STILL = 1e-4
+#: The fewest samples a zeroing window needs.
+_MIN_ZERO_SAMPLES = 10
 _PAYLOAD = slice(_PAYLOAD0, _WARMUP)
 # Payload state: mode, weighed mass and point (S), samples so far, Σ g_S, Σ τ residual,
 # Σ g·f residual, Σ |g|², then the extra point mass [m, p_S] applied at the last tick.
@@ -152,9 +170,20 @@ class WristFTFilter(LeafSystem):
         self._wrench = self.DeclareVectorInputPort("wrench_S", 6)
         self._q = self.DeclareVectorInputPort("joint_position_measured", NUM_MEASURED)
         self._added = self.DeclareVectorInputPort("payload_mass_added", 4)
+        self._zero_samples = round(config.zero_time / period)
+        self._drift = (
+            1.0 - math.exp(-period / config.drift_time_constant)
+            if (config.drift_time_constant > 0)
+            else 0.0
+        )
+        d = self._detector
+        self._detector_fields = np.array([d.thresholds.mean, d.thresholds.threshold, d.release])
+        self._sigma, self._hysteresis = config.threshold_sigma, config.hysteresis
+        self._floor = np.array([config.force_floor] * 3 + [config.torque_floor] * 3)
         initial = np.zeros(_STATE_SIZE)
         # Updates left before detecting; also the default, for contexts never initialized.
         initial[_WARMUP] = self._warmup_samples
+        initial[_FIELDS] = self._detector_fields.ravel()
         self._state = self.DeclareDiscreteState(BasicVector(initial))
         # h_ext and the contact flag, each its own group so that its port reads the state.
         self._h = self.DeclareDiscreteState(6)
@@ -171,13 +200,11 @@ class WristFTFilter(LeafSystem):
             "wrench_S_compensated",
             6,
             lambda context, out: out.SetFromVector(
-                context.get_discrete_state(self._state).value()[_COMPENSATED0:_STATE_SIZE]
+                context.get_discrete_state(self._state).value()[_COMPENSATED0:_FIELDS0]
             ),
             {self.discrete_state_ticket(self._state)},
         )
         self._payload_fields = _fields(payload)
-        d = self._detector
-        self._detector_fields = np.array([d.thresholds.mean, d.thresholds.threshold, d.release])
         lpf, k = self._lowpass, self._kinematics
         self._constants = np.array([lpf.a, lpf.b, d.enter_samples, d.leave_samples, *k.p_ST])
 
@@ -209,14 +236,18 @@ class WristFTFilter(LeafSystem):
         compensated = payload.compensate(R_WS, wrench)
         state[_LPF0:_DETECTOR0] = np.concatenate((compensated, compensated))
         state[_WARMUP] = self._warmup_samples
-        state[_COMPENSATED0:_STATE_SIZE] = compensated
+        state[_COMPENSATED0:_FIELDS0] = compensated
+        state[_FIELDS] = self._detector_fields.ravel()
+        state[_ZERO0:_Q0] = 0.0
+        state[_Q0:_STATE_SIZE] = self._q.Eval(context)
         discrete_state.get_mutable_value(self._h)[:] = 0.0
         discrete_state.get_mutable_value(self._contact)[:] = 0.0
 
     def _update(self, context, discrete_state):
         wrench = self._wrench.Eval(context)
         discrete_state.get_mutable_value(self._raw)[:] = wrench
-        X_WS = self._kinematics.X_WS(self._q.Eval(context))
+        q = self._q.Eval(context)
+        X_WS = self._kinematics.X_WS(q)
         all_state = discrete_state.get_mutable_value(self._state)
         state = all_state[_PAYLOAD]
         mass, p_S = self._port_payload(context)
@@ -247,18 +278,49 @@ class WristFTFilter(LeafSystem):
 
         if all_state[_WARMUP] > 0:
             all_state[_WARMUP] -= 1
+        warming = all_state[_WARMUP] > 0
+        contact = discrete_state.get_mutable_value(self._contact)
         _tick(
             wrench,
             X_WS,
             fields,
             extra_vector,
-            weighing or all_state[_WARMUP] > 0,
+            weighing or warming,
             self._constants,
-            self._detector_fields,
+            all_state[_FIELDS].reshape(3, 6),
             all_state,
             discrete_state.get_mutable_value(self._h),
-            discrete_state.get_mutable_value(self._contact),
+            contact,
         )
+        if self._zero_samples:
+            self._zero(all_state, q, warming, weighing or contact[0] > 0.5)
+
+    def _zero(self, state, q, warming: bool, busy: bool) -> None:
+        """Zeroing and drift (module docstring), from this update's filtered wrench."""
+        w = state[_COMPENSATED0:_FIELDS0]
+        window = state[_ZERO0:_Q0]
+        still = float(np.max(np.abs(q - state[_Q0:_STATE_SIZE]))) <= _STILL
+        state[_Q0:_STATE_SIZE] = q
+        if warming:
+            if not still:
+                window[:] = 0.0  # restart: the window must be still throughout
+            elif state[_WARMUP] <= self._zero_samples:  # the last zero_time of the warm-up
+                window[0] += 1.0
+                window[1:7] += w
+                window[7:13] += w * w
+            return
+        fields = state[_FIELDS].reshape(3, 6)
+        if window[0] >= _MIN_ZERO_SAMPLES:  # the warm-up just ended on a still window: zero
+            n = window[0]
+            mean = window[1:7] / n
+            std = np.sqrt(np.maximum(window[7:13] / n - mean * mean, 0.0))
+            fields[0], fields[1] = mean, self._sigma * std + self._floor
+            fields[2] = self._hysteresis * fields[1]
+            window[:] = 0.0
+        elif window[0] > 0:
+            window[:] = 0.0  # too short to zero: the given thresholds stay
+        elif not busy and self._drift:
+            fields[0] += self._drift * (w - fields[0])
 
     def _accumulate(self, state, R_WS, wrench) -> None:
         g = R_WS.T @ GRAVITY_W
@@ -296,7 +358,7 @@ def _tick(wrench, X_WS, payload, extra, gated, constants, detector_fields, state
         lpf[6:] = x
     lowpass_step(constants[0], constants[1], lpf, x, lpf)
     filtered = lpf[6:]
-    state[_COMPENSATED0:_STATE_SIZE] = filtered
+    state[_COMPENSATED0 : _COMPENSATED0 + 6] = filtered
     detector = state[_DETECTOR0:_PAYLOAD0]
     in_contact = False
     if gated:

@@ -11,10 +11,12 @@ take the tool's current pose as the grasp pose and continue autonomously from th
 closing on.
 
 Every transition is an :class:`Event` with a time stamp, kept in the context's state and
-available on the ``events`` output. Timeouts have defined outcomes: a perception request that
-gets no answer, a motion that does not finish, or a guided phase that never ends abandons the
-bunch (event ``*_timeout``, bunch marked failed) and sends the arm home; with no bunch left to
-try the machine ends in ``done``.
+available on the ``events`` output. Every phase has a timeout with a defined outcome: a
+perception request that gets no answer or a motion that does not finish abandons the bunch
+(event ``*_timeout`` with ``bunch_skipped``, bunch marked failed) and sends the arm home; a
+guided phase that lasts ``guided_timeout`` (whether or not the operator ever touched the tool)
+asks for help again, up to ``help_attempts`` requests for the bunch, and then skips it the same
+way (``guided_timeout``); with no bunch left to try the machine ends in ``done``.
 
 Grasp geometry: the tool approaches the peduncle horizontally, along the horizontal direction
 from the torso axis to the bunch, fingers opening along the row (TCP x horizontal), so they
@@ -134,6 +136,7 @@ class _State(SharedWhenCopied):
     tools: tuple = ((0.0, 0.0), (0.0, 0.0))
     modes: tuple = (0.0, 0.0)
     help: bool = False
+    help_attempts: int = 0  # help requests made for the current bunch
     contact_seen: bool = False
     no_contact_since: float = -1.0
     payloads: tuple = ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
@@ -322,7 +325,21 @@ class HarvestFSM(LeafSystem):
         s = self._set_tool(s, grip=0.0, cut=0.0)
         s = self._set_payload(s, (0.0, 0.0, 0.0, 0.0))
         s = self._move(s, s.side, [self._home_W(context, s.side)], from_measured=True)
-        return self._enter(s, t, Phase.HOME, kind)
+        return self._enter(s, t, Phase.HOME, kind, detail={"bunch_skipped": True})
+
+    def _ask_help(self, s: _State, t: float, reason: str) -> _State:
+        """A help request for the current bunch (the operator reacts to its rising edge), and
+        the arm guided."""
+        s = dataclasses.replace(
+            s,
+            help=True,
+            help_attempts=s.help_attempts + 1,
+            contact_seen=False,
+            no_contact_since=-1.0,
+        )
+        s = self._enter(s, t, Phase.ASK_HUMAN, "help_request", detail={"reason": reason})
+        s = self._set_mode(s, True)
+        return self._enter(s, t, Phase.GUIDED)
 
     def _home_W(self, context, side):
         p_B, q_B = self._home_B[side]
@@ -408,24 +425,21 @@ class HarvestFSM(LeafSystem):
             found = [d for d in answer if d.bunch == s.bunch and d.peduncle_found]
             if found:
                 return self._start_grasp(context, s, t, found[0], "wrist")
-            s = dataclasses.replace(s, help=True, contact_seen=False, no_contact_since=-1.0)
-            s = self._enter(
-                s,
-                t,
-                Phase.ASK_HUMAN,
-                "help_request",
-                detail={"reason": "peduncle not found by the head or wrist camera"},
-            )
-            s = self._set_mode(s, True)
-            return self._enter(s, t, Phase.GUIDED)
+            s = dataclasses.replace(s, help_attempts=0)
+            return self._ask_help(s, t, "peduncle not found by the head or wrist camera")
 
+        if phase == Phase.ASK_HUMAN:  # asking again: the request dropped for one update
+            return self._ask_help(s, t, "guided_timeout: asking again")
         if phase == Phase.GUIDED:
+            if elapsed > c.guided_timeout:
+                if s.help_attempts < c.help_attempts:
+                    s = dataclasses.replace(s, help=False)  # an edge the operator sees
+                    return self._enter(s, t, Phase.ASK_HUMAN, "guided_timeout")
+                return self._abandon(context, s, t, "guided_timeout")
             contact = self._contact[s.side].Eval(context)[0] > 0.5
             if contact:
                 return dataclasses.replace(s, contact_seen=True, no_contact_since=-1.0)
             if not s.contact_seen:
-                if elapsed > c.guided_timeout:
-                    return self._abandon(context, s, t, "guided_timeout")
                 return s
             since = s.no_contact_since if s.no_contact_since >= 0 else t
             s = dataclasses.replace(s, no_contact_since=since)

@@ -240,7 +240,7 @@ def test_a_grasped_bunch_is_weighed_and_compensated(robot, payload, thresholds):
     mass = 0.25
     bunch = BunchConfig(name="bunch", peduncle_top=list(p_WT - P_PG), mass=mass)
     rig = Rig(robot, payload, thresholds, scenario([bunch]), q0)
-    rig.advance(0.3)
+    rig.advance(0.6)  # the filter zeroes the sensor while the robot holds still at start
     rig.set(f"tool_command_{SIDE}", [1.0, 0.0])  # grasp
     rig.advance(0.5)
     rig.set(f"tool_command_{SIDE}", [1.0, 1.0])  # cut: now the bunch hangs from the tool
@@ -268,7 +268,8 @@ def test_a_grasped_bunch_is_weighed_and_compensated(robot, payload, thresholds):
     assert weighed == pytest.approx(mass, rel=0.02)
     assert not rig.last("contact", 0.3).any()
     w = rig.last("wrench_S_compensated", 0.05).mean(axis=0)
-    assert np.linalg.norm(w[:3]) < 0.03 and np.linalg.norm(w[3:]) < 3e-3, w
+    # 0.05 s of filtered samples of the 0.005 N·m noise: their mean's norm is ~2e-3 N·m.
+    assert np.linalg.norm(w[:3]) < 0.03 and np.linalg.norm(w[3:]) < 4e-3, w
 
     # A known mass at a known point (the bunch's centre of mass, in T) compensates as well. The
     # bunch hangs plumb below T (the vine held it upright, the grip keeps that orientation),

@@ -181,11 +181,32 @@ def test_timeouts_have_defined_outcomes():
     rig = Rig({"head": visible()}, HarvestConfig(motion_timeout=1.0), motion=np.inf)
     assert rig.run(3.0, until=Phase.HOME)
     assert ("motion_timeout", "home") in rig.kinds()
-    # Guided, but nobody comes.
+    # Guided, but nobody comes: asked again once (the request drops for an update, an edge the
+    # operator sees), then the bunch is skipped and the arm goes home.
     rig = Rig({"head": visible(0.3), "left_wrist": visible(0.3)}, HarvestConfig(guided_timeout=1.0))
     assert rig.run(10.0, until=Phase.HOME)
-    assert ("guided_timeout", "home") in rig.kinds()
+    kinds = [k for k in rig.kinds() if k[0] != "transition"]
+    assert kinds == [
+        ("help_request", "ask_human"),
+        ("guided_timeout", "ask_human"),
+        ("help_request", "ask_human"),
+        ("guided_timeout", "home"),
+    ]
+    skipped = [e for e in rig.out("events") if e.kind == "guided_timeout"][-1]
+    assert dict(skipped.detail) == {"bunch_skipped": True}
     assert list(rig.out("mode")) == [0.0, 0.0]
+
+
+def test_a_guided_phase_that_saw_contact_still_times_out():
+    """The operator touches the tool and never lets go (or a biased sensor feels contact
+    forever): the guided phase ends all the same, after help_attempts requests."""
+    config = HarvestConfig(guided_timeout=1.0, help_attempts=3)
+    rig = Rig({"head": visible(0.3), "left_wrist": visible(0.3)}, config)
+    rig.run(0.5)
+    rig.contact["left"].GetMutableData().set_value([1.0])
+    assert rig.run(10.0, until=Phase.HOME)
+    kinds = [k for k, _ in rig.kinds()]
+    assert kinds.count("help_request") == 3 and kinds[-1] == "guided_timeout"
 
 
 def test_every_transition_is_a_timestamped_event():
