@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -294,6 +295,47 @@ def _bunch_in_box(station: Station, context, index: int) -> bool:
     return bool(abs(p[0]) < 0.2 and abs(p[1]) < 0.25 and 0.0 < p[2] < 0.35)
 
 
+#: A command "reverses" when its rate changes sign between two extrema this far apart, as a
+#: fraction of its velocity limit.
+CHATTER_SWING = 0.2
+
+
+def motion_figures(robot, arrays) -> dict:
+    """How the robot moved: the largest measured joint speed over its velocity limit (torso
+    and arms, Table 1's hardware limits), and command chatter: per commanded velocity, the
+    reversals (extrema of the command at least ``CHATTER_SWING`` of its limit from the previous
+    one) per second; the largest of them and whose it is."""
+    from canopies_drake.hqp.hierarchy import command_limits
+
+    _, _, v_lo, v_hi = command_limits(robot)
+    limit = np.maximum(-v_lo, v_hi)
+    measured = np.abs(arrays["joint_velocity_measured"][:, 3:]) / limit[2:]
+    command = arrays["joint_velocity_command"] / limit
+    seconds = max(float(arrays["t"][-1] - arrays["t"][0]), 1e-9) if len(arrays["t"]) else 1e-9
+    reversals = [_reversals(command[:, j]) / seconds for j in range(command.shape[1])]
+    worst = int(np.argmax(reversals))
+    return {
+        "largest_velocity_ratio": float(measured.max()) if measured.size else 0.0,
+        "chatter_reversals_per_s": float(reversals[worst]),
+        "chatter_command": COMMANDED_VELOCITIES[worst],
+    }
+
+
+def _reversals(x: np.ndarray) -> int:
+    """How often the normalized command ``x`` turns back by at least ``CHATTER_SWING``."""
+    count, anchor, direction = 0, x[0] if len(x) else 0.0, 0.0
+    for value in x[1:]:
+        step = value - anchor
+        if direction == 0.0:
+            if abs(step) >= CHATTER_SWING:
+                direction, anchor = math.copysign(1.0, step), value
+        elif step * direction > 0:
+            anchor = value  # still going the same way: a new extremum
+        elif abs(step) >= CHATTER_SWING:
+            count, direction, anchor = count + 1, -direction, value
+    return count
+
+
 def _safety_figures(robot, context, arrays, h) -> dict:
     """Minimum CBF value per safety task (m or rad above its threshold), the largest joint
     limit excess (rad or m) and the solver's record."""
@@ -328,6 +370,7 @@ def _safety_figures(robot, context, arrays, h) -> dict:
         },
         "tick_time_median_us": float(np.median(status[:, 2]) * 1e6),
         "tick_time_p99_us": float(np.percentile(status[:, 2], 99) * 1e6),
+        **motion_figures(robot, arrays),
     }
 
 
@@ -412,6 +455,21 @@ def _push_window(arrays, push, free_space: bool) -> dict:
     }
 
 
+def rest_times(pushes, duration: float) -> list[float]:
+    """When the tool is at rest between pushes: just before the first push, then 70 % of the way
+    from each moment every push has ended (pushes may overlap, e.g. a second push before the
+    first ends, which makes the tool's path a loop) to the next push, or the run's end."""
+    if not pushes:
+        return []
+    windows = sorted((p.t_start, p.t_end) for p in pushes)
+    rests, end = [windows[0][0] - 0.1], windows[0][1]
+    for start, stop in windows[1:] + [(duration, duration)]:
+        if start > end:  # every push has ended: a release
+            rests.append(end + 0.7 * (min(start, duration) - end))
+        end = max(end, stop)
+    return rests
+
+
 def _lab_summary(scenario, robot, context, arrays, h) -> dict:
     """Section 6.1's claims as figures and a verdict (see each kind's docstring in
     :class:`canopies_drake.scenarios.LabConfig`)."""
@@ -437,13 +495,8 @@ def _lab_summary(scenario, robot, context, arrays, h) -> dict:
             )
         )
     elif kind == "posture":
-        # At rest: just before the first push, then 70 % of the way from each release to the
-        # next push (or the end of the run).
         side = pushes[0].side if pushes else "right"
-        starts = [p.t_start for p in scenario.lab.pushes[1:]] + [scenario.duration]
-        rests = [pushes[0].t_start - 0.1] if pushes else []
-        for push, following in zip(pushes, starts, strict=False):
-            rests.append(push.t_end + 0.7 * (min(following, scenario.duration) - push.t_end))
+        rests = rest_times(pushes, scenario.duration)
         q = arrays["joint_position_measured"][:, 3:]
         p = arrays[f"pose_measured_{side}"][:, :3]
         first = _at(arrays, rests[0]) if rests else 0

@@ -10,18 +10,26 @@ a ≈ (v − v_prev)/T:
 
     (K_m/T + K_d) J q̇ = K_m a_d + (K_m/T) v_prev + K_d v_d + K_p ρ̃ + h_ext,
 
-ρ̃ = [p_d − p; vec(o_d ∗ o⁻¹)] with the quaternion product's scalar part >= 0. Hand-guiding is
-the admittance with K_p = 0, a_d = v_d = 0: (K_m/T + K_d) J q̇ = (K_m/T) v_prev + h_ext. One
-task serves both: :meth:`Admittance.set_guided` switches a side between tracking its
-reference with the autonomous gains and hand-guiding with the guided ones (Section 5.2).
+ρ̃ = [p_d − p; vec(o_d ∗ o⁻¹)] with the quaternion product's scalar part >= 0. Each side's six
+rows are divided by its translational D_t = K_m/T + K_d (2253 with Table 2's gains): the
+translational rows then read in m/s and the rotational ones keep their D_r/D_t scale, so their
+relative weights are Eq. (29)'s, while the solver's damping δ I of Eq. (10) keeps its meaning
+next to them. Unscaled, δ = 1e-6 was 2e-13 of the rows' own scale D_t², below what double
+precision resolves: the min-norm choice in the tools' null space was left to round-off, and a
+warm-started solve returned joints creeping there at 5-60 mrad/s with both tools still.
+
+Hand-guiding is the admittance with K_p = 0, a_d = v_d = 0:
+(K_m/T + K_d) J q̇ = (K_m/T) v_prev + h_ext. One task serves both:
+:meth:`Admittance.set_guided` switches a side between tracking its reference with the
+autonomous gains and hand-guiding with the guided ones (Section 5.2).
 
 Singularity damping (not in the paper). Eq. (30) as exact rows asks for unbounded joint rates
 where J loses rank (the operator drags the elbow straight or folds the arm against a wall):
 only the velocity limits bound them, and the level then flips between saturated solutions
 every tick. So a guided side's arm joints get a joint-velocity cost in the level's Q_i of
-Eq. (10): ``Q_i += 2 λ² D_t² I`` on its seven arm columns (D_t = K_m/T + K_d of the
-translational rows). With the rows' unit slack weight the level then minimises
-``D_t² (|J_t q̇ − b_t/D_t|² + λ² |q̇_arm|²) + ...``: damped least squares on that arm, a
+Eq. (10): ``Q_i += 2 λ² I`` on its seven arm columns. With the (scaled) rows' unit slack
+weight the level then minimises ``|J_t q̇ − b_t/D_t|² + λ² |q̇_arm|² + ...``: damped least
+squares on that arm, a
 relative error λ²/σ² along a direction of J whose singular value σ is well above λ, bounded
 rates along one below it (λ D_t/D_r in the rotational rows). The cost binds no level below
 (only a level's slack is fixed, Eq. 10), the arm's null space stays free for the posture task,
@@ -132,7 +140,7 @@ class Admittance(Task):
 
     def _arm_cost(self, side: str, lam: float) -> float:
         """The Q_i entry of damped least squares with λ = ``lam`` on ``side``'s arm joints."""
-        return 2.0 * lam**2 * self._D[side][0] ** 2
+        return 2.0 * lam**2
 
     def _costs(self, state):
         """This tick's joint-velocity cost: the guided sides', plus any tracked side whose arm
@@ -182,6 +190,8 @@ class Admittance(Task):
                 A[6 * k : 6 * k + 6],
                 b[6 * k : 6 * k + 6],
             )
+            A[6 * k : 6 * k + 6] /= self._D[side][0]  # m/s in the translational rows
+            b[6 * k : 6 * k + 6] /= self._D[side][0]
         return Rows(A, b, b, cost=self._costs(state))
 
 

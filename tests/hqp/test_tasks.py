@@ -250,19 +250,19 @@ def test_a_tracked_arm_is_damped_only_near_a_singularity(robot, kin):
         exact, _, _ = solve(0.0, q)
         assert sigma > 0.02 and cost is None
         np.testing.assert_allclose(damped, exact, atol=1e-12)
-    D = controller.autonomous.mass[0] / controller.period + controller.autonomous.damping[0]
     lam = controller.singularity_damping
     for bend in (-0.02, -0.005):
         q[elbow] = bend
         damped, cost, sigma = solve(0.02, q)
         exact, _, _ = solve(0.0, q)
         assert sigma < 0.003
-        assert np.abs(exact).max() > 1.0  # ~ 1 cm / σ per tick
+        # ~ 1 cm / σ per tick, bounded only by the solver's own δ (λ = sqrt(δ / 2) on m/s rows)
+        assert np.abs(exact).max() > 0.5
         assert np.abs(damped).max() < 0.05
         # Damped least squares on the right arm's joints alone (the left arm is far from
-        # singular): Q_i += 2 λ² D² there.
+        # singular): Q_i += 2 λ² there (the rows are scaled to m/s, hqp.admittance).
         lam_here = lam * np.sqrt(1 - (sigma / 0.02) ** 2)
-        np.testing.assert_allclose(cost[arm_slice("right")], 2 * lam_here**2 * D**2)
+        np.testing.assert_allclose(cost[arm_slice("right")], 2 * lam_here**2)
         np.testing.assert_array_equal(np.delete(cost, np.arange(18)[arm_slice("right")]), 0.0)
 
 
