@@ -396,19 +396,34 @@ class StationConfig:
             )
 
 
+#: What an occluded bunch's leaves hide its peduncle from (``BunchConfig.hidden_from``).
+HIDDEN_FROM = ("all", "head")
+
+
 @dataclass
 class BunchConfig:
-    """One grape bunch: where its peduncle meets the cane (W, m), its mass [kg], and whether a
-    leaf hides the peduncle from the robot's side."""
+    """One grape bunch: where its peduncle meets the cane (W, m), its mass [kg], and whether
+    leaves hide the peduncle from the robot's side (``occluded``: from the head camera).
+    ``hidden_from`` says from what, for an occluded bunch (:mod:`canopies_drake.station.vineyard`
+    has the geometry): ``all``, leaves in front of and beside the peduncle hide it from every
+    viewpoint the arm reaches, so the robot needs the operator; ``head``, one leaf hanging in
+    front of it, its top edge level with the peduncle's top, hides it from the head camera's
+    low line of sight but not from a wrist camera that looks over it."""
 
     name: str = "bunch"
     peduncle_top: list[float] = field(default_factory=lambda: [0.0, 0.8, 1.65])
     mass: float = 0.3
     occluded: bool = False
+    hidden_from: str = "all"
 
     def validate(self) -> None:
         if len(self.peduncle_top) != 3:
             raise ValueError(f"{self.name}.peduncle_top: expected [x, y, z] in m")
+        if self.hidden_from not in HIDDEN_FROM:
+            raise ValueError(
+                f"{self.name}.hidden_from: expected one of {', '.join(HIDDEN_FROM)}, "
+                f"got {self.hidden_from!r}"
+            )
         if not 0.05 <= self.mass <= 2.0:
             raise ValueError(f"{self.name}.mass: expected 0.05..2 kg, got {self.mass}")
 
@@ -511,11 +526,29 @@ class VineyardConfig:
 @dataclass
 class HarvestConfig:
     """Parameters of the harvest FSM (m, s). Box poses are in the base frame B. ``period``
-    [s]: the FSM's update period."""
+    [s]: the FSM's update period.
+
+    Wrist-camera retry (:mod:`canopies_drake.systems.harvest_fsm`): ``views`` lists the
+    viewpoints tried in order, each [azimuth, elevation] in degrees from the straight-on line
+    of sight (horizontal, from the torso axis to the peduncle): elevation > 0 looks down from
+    above, azimuth > 0 turns the line of sight toward the base's forward axis x_B (the camera
+    moves back along the row; mirrored for the two arms). The wrist camera sits
+    ``view_distance`` from the aimed peduncle point, its optical centre at ``wrist_camera_T``
+    in the TCP frame T (the robot model's ``{side}_wrist_camera_optical``; its optical axis is
+    T's z). A viewpoint is reachable when its TCP goal is at most ``view_reach`` from the
+    torso axis horizontally and ``view_height`` [low, high] above the base (the parked-base
+    envelope of the model's arms), and its motion ends within ``motion_timeout``.
+    """
 
     period: float = 0.02
     pre_grasp_distance: float = 0.12
-    view_distance: float = 0.22
+    view_distance: float = 0.40
+    views: list[list[float]] = field(
+        default_factory=lambda: [[0.0, 0.0], [0.0, 20.0], [30.0, 0.0], [-30.0, 0.0], [0.0, -15.0]]
+    )
+    wrist_camera_T: list[float] = field(default_factory=lambda: [0.075, 0.0, -0.21])
+    view_reach: float = 1.1
+    view_height: list[float] = field(default_factory=lambda: [0.9, 1.75])
     #: Time for the head to turn to the row before the first head-camera detection [s].
     head_settle_time: float = 1.5
     perception_timeout: float = 3.0
@@ -548,6 +581,22 @@ class HarvestConfig:
         for key in ("box_pre_release_B", "box_release_B"):
             if len(getattr(self, key)) != 3:
                 raise ValueError(f"{key}: expected [x, y, z] in the base frame, m")
+        for i, view in enumerate(self.views):
+            if len(view) != 2 or not all(math.isfinite(a) and abs(a) < 90 for a in view):
+                raise ValueError(
+                    f"views[{i}]: expected [azimuth, elevation] in degrees, each within ±90, "
+                    f"got {view}"
+                )
+        if len(self.wrist_camera_T) != 3:
+            raise ValueError("wrist_camera_T: expected [x, y, z] in the TCP frame, m")
+        if not self.view_distance + self.wrist_camera_T[2] > 0:
+            raise ValueError(
+                f"view_distance: expected more than the camera's {-self.wrist_camera_T[2]} m "
+                f"behind the TCP (the tool would reach past the peduncle), got {self.view_distance}"
+            )
+        lo_hi = self.view_height
+        if len(lo_hi) != 2 or not lo_hi[0] < lo_hi[1]:
+            raise ValueError(f"view_height: expected [low, high] above the base in m, got {lo_hi}")
 
 
 @dataclass
@@ -722,6 +771,10 @@ class PerceptionConfig:
     threshold, timing and error model.
 
     ``confidence_threshold``: a peduncle counts as found at this confidence or more (Fig. 14).
+    ``visible_fraction_zero`` f_0 and ``visible_fraction_full`` f_1: the rendered detector's
+    confidence is 0 for a peduncle of which a fraction f_0 or less is visible and rises
+    linearly to 1 at f_1 and above
+    (:func:`canopies_drake.systems.perception.confidence_of_fraction`).
     ``latency`` [s]: from taking a request to publishing its detections; ``period`` [s]: between
     checks for a new request. A bunch with fewer than ``min_bunch_pixels`` visible berry pixels
     is not detected. Noise acts on each reported 3-D point as an RGB-D sensor's error does: the
@@ -737,6 +790,8 @@ class PerceptionConfig:
     right_wrist: CameraConfig = field(default_factory=_wrist_camera)
     renderer_name: str = "vtk"
     confidence_threshold: float = 0.9
+    visible_fraction_zero: float = 0.3
+    visible_fraction_full: float = 0.9
     latency: float = 0.2
     period: float = 0.05
     min_bunch_pixels: int = 30
@@ -753,6 +808,18 @@ class PerceptionConfig:
             self.confidence_threshold,
             0.0 < self.confidence_threshold <= 1.0,
             "a confidence in (0, 1]",
+        )
+        _require(
+            "visible_fraction_zero",
+            self.visible_fraction_zero,
+            0.0 <= self.visible_fraction_zero < 1.0,
+            "a fraction 0 <= f_0 < 1",
+        )
+        _require(
+            "visible_fraction_full",
+            self.visible_fraction_full,
+            self.visible_fraction_zero < self.visible_fraction_full <= 1.0,
+            f"a fraction f_0 = {self.visible_fraction_zero} < f_1 <= 1",
         )
         _require("latency", self.latency, self.latency >= 0.0, "a finite time >= 0 in s")
         _require("period", self.period, self.period > 0.0, "a positive finite time in s")

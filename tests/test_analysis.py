@@ -18,17 +18,19 @@ from canopies_drake import analysis as an
 from canopies_drake.cli import main
 
 SEMI_DURATION = 8.0  # the help request comes at ~4.5 s: the run ends inside the guided phase
+#: One wrist viewpoint (straight on) keeps the semi-autonomous run short: help at ~4.5 s.
+SEMI_OVERRIDES = ["--set", "harvest.views=[[0.0, 0.0]]"]
 
 
 @pytest.fixture(scope="module")
 def runs_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs")
-    for scenario, name, duration in (
-        ("semi_autonomous_harvest", "semi", SEMI_DURATION),
-        ("autonomous_harvest", "auto", 3.0),
+    for scenario, name, duration, extra in (
+        ("semi_autonomous_harvest", "semi", SEMI_DURATION, SEMI_OVERRIDES),
+        ("autonomous_harvest", "auto", 3.0, []),
     ):
         argv = ["run", scenario, "--out", str(out), "--name", name, "--no-recording"]
-        argv += ["--set", "perception=scripted", "--set", f"duration={duration}"]
+        argv += ["--set", "perception=scripted", "--set", f"duration={duration}", *extra]
         assert main(argv) == 0
     return out
 

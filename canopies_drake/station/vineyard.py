@@ -31,6 +31,14 @@ BERRY_COLLISION_RADIUS = 0.07
 #: The leaf in front of an occluded peduncle: its size (m) and its centre's offset from P.
 OCCLUDING_LEAF_SIZE = (0.22, 0.01, 0.20)
 OCCLUDING_LEAF_OFFSET = (0.0, -0.07, -0.06)
+#: Beside it, two flaps from the leaf back past the peduncle (``hidden_from: all``): size, and
+#: the offset of the +x one (the other is its mirror in x).
+OCCLUDING_FLAP_SIZE = (0.01, 0.09, 0.11)
+OCCLUDING_FLAP_OFFSET = (0.045, -0.025, -0.015)
+#: The leaf of a peduncle hidden from the head only (``hidden_from: head``): 20 cm in front of
+#: it, from 10 cm below its top (the berries' top) to 5 mm below it.
+HEAD_LEAF_SIZE = (0.22, 0.01, 0.095)
+HEAD_LEAF_OFFSET = (0.0, -0.20, -0.0525)
 
 _GREEN = "0.2 0.55 0.15 1"
 _WOOD = "0.45 0.3 0.15 1"
@@ -169,9 +177,23 @@ def trellis_sdf(config: VineyardConfig) -> str:
                     False,
                 )
             )
-        if b.occluded:
+        if b.occluded and b.hidden_from == "head":
+            center = np.add(b.peduncle_top, HEAD_LEAF_OFFSET)
+            links.append(_box_link(f"leaf_{b.name}", HEAD_LEAF_SIZE, center, _GREEN, False))
+        elif b.occluded:
             center = np.add(b.peduncle_top, OCCLUDING_LEAF_OFFSET)
             links.append(_box_link(f"leaf_{b.name}", OCCLUDING_LEAF_SIZE, center, _GREEN, False))
+            for i, sign in enumerate((1.0, -1.0)):
+                offset = np.multiply(OCCLUDING_FLAP_OFFSET, (sign, 1.0, 1.0))
+                links.append(
+                    _box_link(
+                        f"leaf_{b.name}_flap_{i}",
+                        OCCLUDING_FLAP_SIZE,
+                        np.add(b.peduncle_top, offset),
+                        _GREEN,
+                        False,
+                    )
+                )
     joints = "".join(
         f'<joint name="{link.split(chr(34))[1]}_weld" type="fixed"><parent>world</parent>'
         f"<child>{link.split(chr(34))[1]}</child></joint>"

@@ -3,12 +3,26 @@
 Autonomous branch: detect with the head camera; if a peduncle is found (confidence >= 0.9),
 pre-grasp, grasp, close the gripper, cut, retract, pre-release over the box, release, open,
 home, next bunch. Semi-autonomous branch: if the head camera sees the bunch but not its
-peduncle, move the arm to a viewing pose in front of the bunch and retry with the wrist camera;
-if that fails too, ask the human (an event, spoken through ``espeak-ng`` by
+peduncle, retry with the wrist camera from the viewpoints of ``config.views``, in order
+(:func:`wrist_view_pose`): move the arm so that the wrist camera looks at the peduncle from
+``view_distance`` away, straight on (along the horizontal line from the torso axis) or from
+around a leaf (above, along the row either way, below), detect, and at the first viewpoint
+whose detection finds the peduncle, grasp it from there. Only if every reachable viewpoint
+fails (or none is reachable) ask the human (an event, spoken through ``espeak-ng`` by
 :class:`Speaker` when installed), switch that arm to guided mode (hand-guiding, K_p = 0),
 and once contact has been seen and then no contact has lasted ``no_contact_time`` (3 s),
 take the tool's current pose as the grasp pose and continue autonomously from the gripper
-closing on.
+closing on; the operator takes the tool from the last viewpoint tried.
+
+The aimed peduncle point is the head's estimate of it when it saw part of it, else the point
+the vineyard's geometry puts above the berries it saw (:func:`grasp_point_above`).
+A viewpoint is *reachable* when (1) its TCP goal lies within the workspace ``view_reach``
+and ``view_height`` describe (horizontal distance from the torso axis, height above the
+base: the envelope of the model's arms with the base parked, found with inverse kinematics),
+checked before the arm moves, and (2) its motion ends within ``motion_timeout``: a view
+motion that does not (event ``view_timeout``) moves on to the next viewpoint instead of
+abandoning the bunch. An arm that stops short of a goal inside that workspace (a joint limit,
+a safety task) still looks from where it stopped: the detection uses the camera's actual pose.
 
 Every transition is an :class:`Event` with a time stamp, kept in the context's state and
 available on the ``events`` output. Every phase has a timeout with a defined outcome: a
@@ -74,7 +88,7 @@ from canopies_drake.hqp.tasks import rotation_to_quaternion
 from canopies_drake.joint_order import SIDES
 from canopies_drake.scenarios import HarvestConfig
 from canopies_drake.systems import SharedWhenCopied
-from canopies_drake.systems.perception import Detection, PerceptionRequest
+from canopies_drake.systems.perception import Detection, PerceptionRequest, grasp_point_above
 from canopies_drake.trajectory import TrajectoryRequest
 
 
@@ -143,6 +157,9 @@ class _State(SharedWhenCopied):
     finished: tuple = ()  # bunches harvested or given up
     events: tuple = ()
     gaze_yaw: float | None = None  # base + torso yaw at the first update [rad] (Gaze)
+    #: The reachable wrist viewpoints of the current bunch not yet tried: (index in
+    #: config.views, TCP pose (p, quat)); the first is the one being tried.
+    views: tuple = ()
 
 
 def approach_pose(p_target: np.ndarray, p_torso: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -154,6 +171,38 @@ def approach_pose(p_target: np.ndarray, p_torso: np.ndarray) -> tuple[np.ndarray
     y = np.cross(z, x)
     R = np.column_stack((x, y, z))
     return rotation_to_quaternion(R), z
+
+
+def wrist_view_pose(
+    p_target,
+    p_torso,
+    azimuth_deg: float,
+    elevation_deg: float,
+    distance: float,
+    p_TC,
+    forward=(1.0, 0.0),
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The TCP pose from which the wrist camera (optical centre at ``p_TC`` in the TCP frame
+    T, optical axis T's z) looks at ``p_target`` from ``distance`` away.
+
+    The line of sight v (camera to target, unit, W) is the horizontal direction from
+    ``p_torso`` to ``p_target`` turned by ``azimuth_deg`` toward the horizontal ``forward``
+    direction (the base's x axis in W) and tilted down by ``elevation_deg`` (> 0: from above).
+    T's z is v and its x horizontal across it (as in :func:`approach_pose`), so the camera
+    sits at p_target − distance v. Returns (p_WT, quaternion wxyz of R_WT, v).
+    """
+    d = np.asarray(p_target, float)[:2] - np.asarray(p_torso, float)[:2]
+    heading = math.atan2(d[1], d[0])
+    # Toward forward: clockwise for a target on forward's left, counter-clockwise on its right.
+    left = forward[0] * d[1] - forward[1] * d[0] >= 0.0
+    heading += math.radians(azimuth_deg) * (-1.0 if left else 1.0)
+    e = math.radians(elevation_deg)
+    v = np.array([math.cos(e) * math.cos(heading), math.cos(e) * math.sin(heading), -math.sin(e)])
+    x = np.cross(v, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    R = np.column_stack((x, np.cross(v, x), v))
+    p_C = np.asarray(p_target, float) - distance * v
+    return p_C - R @ np.asarray(p_TC, float), rotation_to_quaternion(R), v
 
 
 class HarvestFSM(LeafSystem):
@@ -404,6 +453,9 @@ class HarvestFSM(LeafSystem):
         if phase in motion_phases and elapsed > c.motion_timeout:
             if phase == Phase.HOME:
                 return self._enter(s, t, Phase.DONE, "motion_timeout")
+            if phase == Phase.MOVE_TO_VIEW:  # not reachable in time: the next viewpoint
+                s = self._enter(s, t, Phase.MOVE_TO_VIEW, "view_timeout")
+                return self._next_view(s, t, detail={})
             return self._abandon(context, s, t, "motion_timeout")
 
         if phase == Phase.DETECT_HEAD and s.perception_id == 1:
@@ -424,9 +476,9 @@ class HarvestFSM(LeafSystem):
                 return self._choose_bunch(context, s, t, answer)
             found = [d for d in answer if d.bunch == s.bunch and d.peduncle_found]
             if found:
-                return self._start_grasp(context, s, t, found[0], "wrist")
-            s = dataclasses.replace(s, help_attempts=0)
-            return self._ask_help(s, t, "peduncle not found by the head or wrist camera")
+                return self._start_grasp(context, s, t, found[0], "wrist", view=s.views[0][0])
+            seen = [d.confidence for d in answer if d.bunch == s.bunch]
+            return self._next_view(s, t, detail={"confidence": float(max(seen, default=0.0))})
 
         if phase == Phase.ASK_HUMAN:  # asking again: the request dropped for one update
             return self._ask_help(s, t, "guided_timeout: asking again")
@@ -460,7 +512,7 @@ class HarvestFSM(LeafSystem):
                 return s
             if phase == Phase.MOVE_TO_VIEW:
                 s = self._request_perception(s)
-                return self._enter(s, t, Phase.DETECT_WRIST)
+                return self._enter(s, t, Phase.DETECT_WRIST, detail={"view": s.views[0][0]})
             if phase == Phase.PRE_GRASP:
                 s = self._move(s, s.side, [s.grasp])
                 return self._enter(s, t, Phase.GRASP)
@@ -513,27 +565,63 @@ class HarvestFSM(LeafSystem):
         s = dataclasses.replace(s, bunch=d.bunch, side=side)
         if d.peduncle_found:
             return self._start_grasp(context, s, t, d, "head")
-        quat, z = approach_pose(d.p_W_bunch, torso_W)
-        view = (np.asarray(d.p_W_bunch) - self._config.view_distance * z, quat)
-        s = self._move(s, side, [view])
-        return self._enter(
-            s, t, Phase.MOVE_TO_VIEW, detail={"confidence": float(d.confidence), "camera": d.camera}
-        )
+        views = self._reachable_views(X_WB, torso_W, d)
+        s = dataclasses.replace(s, views=views, help_attempts=0)
+        detail = {
+            "confidence": float(d.confidence),
+            "camera": d.camera,
+            "views_reachable": [k for k, _ in views],
+        }
+        return self._next_view(s, t, detail, first=True)
 
-    def _start_grasp(self, context, s, t, detection, camera) -> _State:
+    def _reachable_views(self, X_WB: RigidTransform, torso_W, detection) -> tuple:
+        """(index, TCP pose) of each viewpoint of config.views whose TCP goal is in the
+        workspace (module docstring), aimed at the detection's peduncle point."""
+        c = self._config
+        if detection.p_W_peduncle is not None:
+            target = np.asarray(detection.p_W_peduncle, float)
+        else:
+            target = grasp_point_above(detection.p_W_bunch)
+        forward = X_WB.rotation().matrix()[:2, 0]
+        base_z = X_WB.translation()[2]
+        views = []
+        for k, (azimuth, elevation) in enumerate(c.views):
+            p, quat, _ = wrist_view_pose(
+                target, torso_W, azimuth, elevation, c.view_distance, c.wrist_camera_T, forward
+            )
+            reach = np.linalg.norm(p[:2] - np.asarray(torso_W)[:2])
+            height = p[2] - base_z
+            if reach <= c.view_reach and c.view_height[0] <= height <= c.view_height[1]:
+                views.append((k, (p, quat)))
+        return tuple(views)
+
+    def _next_view(self, s: _State, t: float, detail: dict, first: bool = False) -> _State:
+        """Moves to the next untried viewpoint (the first of ``s.views`` when ``first``), or,
+        with none left, asks for help."""
+        views = s.views if first else s.views[1:]
+        s = dataclasses.replace(s, views=views)
+        if not views:
+            s = dataclasses.replace(s, help_attempts=0)
+            tried = "no wrist viewpoint reachable" if first else "nor from any wrist viewpoint"
+            return self._ask_help(s, t, f"peduncle not found by the head camera, {tried}")
+        k, pose = views[0]
+        azimuth, elevation = self._config.views[k]
+        s = self._move(s, s.side, [pose])
+        detail = {**detail, "view": k, "view_deg": [float(azimuth), float(elevation)]}
+        return self._enter(s, t, Phase.MOVE_TO_VIEW, detail=detail)
+
+    def _start_grasp(self, context, s, t, detection, camera, view=None) -> _State:
         pre, grasp = self._grasp_poses(context, detection.p_W_peduncle)
-        s = dataclasses.replace(s, grasp=grasp)
+        s = dataclasses.replace(s, grasp=grasp, views=())
         s = self._move(s, s.side, [pre])
-        return self._enter(
-            s,
-            t,
-            Phase.PRE_GRASP,
-            detail={
-                "camera": camera,
-                "confidence": float(detection.confidence),
-                "peduncle": [float(v) for v in detection.p_W_peduncle],
-            },
-        )
+        detail = {
+            "camera": camera,
+            "confidence": float(detection.confidence),
+            "peduncle": [float(v) for v in detection.p_W_peduncle],
+        }
+        if view is not None:
+            detail["view"] = view
+        return self._enter(s, t, Phase.PRE_GRASP, detail=detail)
 
 
 class Speaker(LeafSystem):

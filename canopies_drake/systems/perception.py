@@ -15,23 +15,42 @@ of view act on the result as they would on a real detector:
   it approximates the berries' centre; the peduncle point is the centroid of the visible
   peduncle surface moved π r / 4 along the mean ray (cylinder axis behind its visible surface),
   which for a fully visible peduncle is the grasp/cut point G halfway down it;
-* confidence = visible peduncle pixels / expected pixels, clipped to [0, 1]. "Expected" is the
-  analytic image area of an unoccluded peduncle (a vertical cylinder of the model's radius r and
-  length L, whose axis centre is where the visible pixels put it):
+* confidence is a function of the peduncle's *visible fraction* f, the visible peduncle pixels
+  over the pixels the same peduncle would cover unoccluded (:func:`visible_fraction`):
 
-      A_perp = 2 r L sin θ + π r² |cos θ|        (silhouette area seen along the ray, m²)
-      n_expected = f_x f_y A_perp d / z³          (pixels; d the distance, z the depth)
+      confidence = clip((f − f_0) / (f_1 − f_0), 0, 1)      (f_0, f_1: visible_fraction_zero, _full)
 
-  with θ the angle between the ray and the axis (the d / z³ is the pinhole's 1/cos³ stretch off
-  the optical axis). Leaves, other bunches, the berries below and the image border all remove
-  label pixels, so they all lower the confidence; a peduncle with no visible pixel has
-  confidence 0 and no position. Analytic rather than a second, leaf-free render: it costs
-  nothing, and it needs no second renderer with the leaves removed.
+  a ramp with breakpoints f_0 = 0.3 (a stem that is 30 % visible or less gives no confidence:
+  too little of it to place the cut) and f_1 = 0.9 (90 % or more: certain); the 0.9 threshold
+  of the FSM is then f >= 0.84, and a half-hidden stem scores 1/3.
+
+  The unoccluded pixels are counted on the pixel grid, not taken as an area: the stem is a
+  vertical cylinder (radius r = 6 mm, length L = 6 cm) a few pixels wide (~4–9 px at 1.5–0.4 m),
+  and its edges run along pixel columns, so the rounding of each edge does not average out
+  down the rows: an unoccluded stem W px wide covers ⌊W⌋ or ⌈W⌉ pixels in every row, 1 ± 1/W
+  of its area (0.84–1.1 for W ≈ 6), depending only on where its edges fall between pixel
+  centres. That, not the berries (they hide ~1 % at the stem's foot) nor the area model (the
+  analytic area matches the rendered silhouette), is why the former confidence, pixels over the
+  analytic area (:func:`expected_peduncle_pixels`), read 0.84–0.91 for fully visible stems.
+  The count here is the number of pixel centres inside the analytic silhouette (the convex hull
+  of the projected end circles of the cylinder on the estimated axis) placed with its centroid
+  on the centroid of the visible pixels: the visible pixels carry the sub-pixel phase, and for a
+  shape symmetric about its centre the count of centres it covers has the parity of the count
+  placed there, so an unoccluded stem gets f = 1 up to a pixel row (±3 %) whatever its phase.
+  Leaves, other bunches, the berries below and the image border all remove label pixels (the
+  expected count is not clipped to the image), so they all lower f; a peduncle with no visible
+  pixel has confidence 0 and no position.
 
 Only the requested camera's images are evaluated, once per request, so rendering is paid only
 then: label + depth + detection take ~30 ms at 640x480 and ~7 ms at 424x240 on two cores
 (the very first render of a process ~0.1 s more, for VTK's set-up). The analytic expected area
 assumes the peduncle hangs vertically (z of W), as the scene's bunches do.
+
+The scripted detector (:class:`ScriptedPerception`) stands for this one: its default
+confidences, 0.97 for a peduncle in view and 0.3 for one behind a leaf, sit in the bands the
+rendered detector gives (>= 0.95 for a fully visible stem, < 0.5 for a mostly hidden one); a
+bunch whose leaf hides it only from the head (``occlusion: head``) is occluded for the head
+camera and in view for the wrist cameras.
 
 Every random draw (misses, pixel and depth noise) comes from a generator seeded with
 (``config.seed``, request id), so a run is reproducible from its context alone.
@@ -83,7 +102,11 @@ __all__ = [
     "camera_info",
     "connect_cameras",
     "detect_bunches",
+    "confidence_of_fraction",
     "expected_peduncle_pixels",
+    "grasp_point_above",
+    "peduncle_silhouette",
+    "visible_fraction",
 ]
 
 #: The robot model's optical frame of each camera (z forward, x right, y down).
@@ -374,9 +397,11 @@ def aim_head_camera(plant, plant_context, robot_instance, p_W, iterations: int =
 
 
 def expected_peduncle_pixels(info: CameraInfo, p_C, axis_C, radius=PEDUNCLE_RADIUS, length=None):
-    """Pixels an unoccluded cylinder (axis centre p_C, unit axis axis_C, in C) covers.
+    """Image area [px] of an unoccluded cylinder (axis centre p_C, unit axis axis_C, in C).
 
-    n = f_x f_y A_perp d / z³ with A_perp = 2 r L sin θ + π r² |cos θ|, θ between ray and axis.
+    n = f_x f_y A_perp d / z³ with A_perp = 2 r L sin θ + π r² |cos θ|, θ between ray and axis:
+    the mean, over sub-pixel placements, of the pixels it covers (:func:`visible_fraction`
+    counts them at the actual placement instead).
     """
     length = PEDUNCLE_LENGTH if length is None else length
     p_C = np.asarray(p_C, float)
@@ -387,6 +412,103 @@ def expected_peduncle_pixels(info: CameraInfo, p_C, axis_C, radius=PEDUNCLE_RADI
     sin_t = math.sqrt(max(0.0, 1.0 - cos_t**2))
     area = 2 * radius * length * sin_t + math.pi * radius**2 * cos_t
     return info.focal_x() * info.focal_y() * area * d / z**3
+
+
+def _convex_hull(points: np.ndarray) -> np.ndarray:
+    """Vertices (k x 2, counter-clockwise in (u, v)) of the convex hull of ``points`` (n x 2)."""
+    pts = points[np.lexsort((points[:, 1], points[:, 0]))]
+
+    def chain(seq):
+        out = []
+        for p in seq:
+            while len(out) >= 2:
+                (ax, ay), (bx, by) = out[-2], out[-1]
+                if (bx - ax) * (p[1] - ay) - (by - ay) * (p[0] - ax) > 0:
+                    break
+                out.pop()
+            out.append(p)
+        return out[:-1]
+
+    return np.array(chain(pts) + chain(pts[::-1]))
+
+
+def peduncle_silhouette(
+    info: CameraInfo, p_C, axis_C, radius=PEDUNCLE_RADIUS, length=None, samples: int = 48
+) -> np.ndarray | None:
+    """The image outline (k x 2 pixel coordinates (u, v), convex, counter-clockwise) of a
+    cylinder with axis centre ``p_C`` and unit axis ``axis_C`` (in C): the convex hull of its
+    two end circles, ``samples`` points each, projected through the intrinsics. None when part
+    of it is not in front of the camera (z <= 1 mm)."""
+    length = PEDUNCLE_LENGTH if length is None else length
+    axis = np.asarray(axis_C, float)
+    axis = axis / np.linalg.norm(axis)
+    e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    phi = np.linspace(0.0, 2 * math.pi, samples, endpoint=False)
+    rim = radius * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
+    ends = np.asarray(p_C, float) + np.array([-0.5, 0.5])[:, None] * length * axis
+    points = (ends[:, None, :] + rim[None, :, :]).reshape(-1, 3)
+    if points[:, 2].min() <= 1e-3:
+        return None
+    u = info.focal_x() * points[:, 0] / points[:, 2] + info.center_x()
+    v = info.focal_y() * points[:, 1] / points[:, 2] + info.center_y()
+    return _convex_hull(np.column_stack((u, v)))
+
+
+def _row_spans(polygon: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The convex ``polygon``'s (k x 2) extent [lo, hi] in u along each row v of ``rows``
+    (inf, -inf where a row misses it). A horizontal edge needs no term of its own: its end
+    points are the neighbouring edges'."""
+    lo, hi = np.full(len(rows), np.inf), np.full(len(rows), -np.inf)
+    for (au, av), (bu, bv) in zip(polygon, np.roll(polygon, -1, axis=0), strict=True):
+        if av == bv:
+            continue
+        inside = (rows >= min(av, bv)) & (rows <= max(av, bv))
+        u = au + (rows[inside] - av) * (bu - au) / (bv - av)
+        lo[inside] = np.minimum(lo[inside], u)
+        hi[inside] = np.maximum(hi[inside], u)
+    return lo, hi
+
+
+def visible_fraction(info: CameraInfo, u, v, p_C, axis_C) -> float:
+    """Visible peduncle pixels (columns ``u``, rows ``v``) over those pixels plus the ones
+    missing from the outline of the unoccluded peduncle, counted on the pixel grid (0 with no
+    pixel).
+
+    The outline is :func:`peduncle_silhouette` on the estimated axis centre ``p_C`` (in C,
+    axis ``axis_C``), its extent along the stem centred on that of the visible pixels. Row by
+    row along the stem (image rows for the head camera; columns for the wrist cameras, which
+    are rolled 90°), the outline is w px wide; an unoccluded row covers ⌊w⌋ or ⌈w⌉ pixels,
+    so a row whose visible pixels number c with |c − w| < 1 is complete, and any other row
+    (c = 0 included) misses w − c. The module docstring says why a pixel count, not an area.
+    """
+    u, v = np.asarray(u, float), np.asarray(v, float)
+    if len(u) == 0:
+        return 0.0
+    polygon = peduncle_silhouette(info, p_C, axis_C)
+    if polygon is None:
+        expected = expected_peduncle_pixels(info, p_C, axis_C)
+        return len(u) / expected if expected > 0 else 0.0
+    if np.ptp(polygon[:, 0]) > np.ptp(polygon[:, 1]):  # the stem runs across the image
+        polygon, u, v = polygon[:, ::-1], v, u
+    shift = (v.min() + v.max()) / 2 - (polygon[:, 1].min() + polygon[:, 1].max()) / 2
+    polygon = polygon + [0.0, shift]
+    rows = np.arange(math.ceil(polygon[:, 1].min()), math.floor(polygon[:, 1].max()) + 1)
+    lo, hi = _row_spans(polygon, rows.astype(float))
+    width = np.where(np.isfinite(lo), hi - lo, 0.0)
+    row = (v - rows[0]).astype(int)
+    inside = (row >= 0) & (row < len(rows))
+    counts = np.bincount(row[inside], minlength=len(rows)).astype(float)
+    missing = np.where(np.abs(counts - width) < 1.0, 0.0, np.maximum(width - counts, 0.0))
+    return len(u) / (len(u) + missing.sum())
+
+
+def confidence_of_fraction(fraction: float, config: PerceptionConfig) -> float:
+    """The detector's confidence for a peduncle of which ``fraction`` is visible: 0 up to
+    ``config.visible_fraction_zero``, rising linearly to 1 at ``visible_fraction_full``."""
+    lo, hi = config.visible_fraction_zero, config.visible_fraction_full
+    return float(min(1.0, max(0.0, (fraction - lo) / (hi - lo))))
 
 
 def _back_project(info: CameraInfo, u, v, z) -> np.ndarray:
@@ -448,8 +570,8 @@ def detect_bunches(
         if len(u_p) > 0:
             stem_C = _back_project(info, u_p, v_p, depth[v_p, u_p])
             p_C_stem = _surface_to_centre(stem_C, math.pi * PEDUNCLE_RADIUS / 4)
-            expected = expected_peduncle_pixels(info, p_C_stem, axis_C)
-            confidence = float(min(1.0, len(u_p) / expected)) if expected > 0 else 0.0
+            fraction = visible_fraction(info, u_p, v_p, p_C_stem, axis_C)
+            confidence = confidence_of_fraction(fraction, config)
             p_W_peduncle = X_WC @ _noisy(info, p_C_stem, noise[1], config)
         detections.append(
             Detection(
@@ -631,9 +753,18 @@ class ScriptedBunch:
             raise ValueError(f"ScriptedBunch.confidence: expected 0..1, got {self.confidence}")
 
 
+#: G is halfway down the peduncle; the berries' centre is a further L/2 + c below it.
+_G_ABOVE_BERRIES = np.array([0.0, 0.0, PEDUNCLE_LENGTH / 2 + BERRY_RADII[2]])
+
+
 def _berries_below(p_W_peduncle) -> np.ndarray:
-    # G is halfway down the peduncle; the berries' centre is a further L/2 + c below it.
-    return np.asarray(p_W_peduncle, float) - [0.0, 0.0, PEDUNCLE_LENGTH / 2 + BERRY_RADII[2]]
+    return np.asarray(p_W_peduncle, float) - _G_ABOVE_BERRIES
+
+
+def grasp_point_above(p_W_bunch) -> np.ndarray:
+    """Where the grasp/cut point G of a bunch whose berries' centre is ``p_W_bunch`` (W, m)
+    is, in the vineyard's geometry (the peduncle hangs straight above the berries)."""
+    return np.asarray(p_W_bunch, float) + _G_ABOVE_BERRIES
 
 
 class ScriptedPerception(_RequestPipeline):
@@ -675,7 +806,8 @@ class ScriptedPerception(_RequestPipeline):
         cameras=CAMERAS,
     ) -> "ScriptedPerception":
         """Every camera sees every bunch (``BunchConfig``s) at its true grasp point; an
-        ``occluded`` bunch's peduncle gets ``occluded_confidence``, the others
+        ``occluded`` bunch's peduncle gets ``occluded_confidence`` from the cameras it is
+        hidden from (every camera, or the head only for ``hidden_from: head``), the others
         ``visible_confidence`` (by default the config's ``scripted_occluded_confidence`` and
         ``scripted_visible_confidence``)."""
         config = config or PerceptionConfig()
@@ -683,14 +815,21 @@ class ScriptedPerception(_RequestPipeline):
             visible_confidence = config.scripted_visible_confidence
         if occluded_confidence is None:
             occluded_confidence = config.scripted_occluded_confidence
-        row = {
-            b.name: ScriptedBunch(
-                tuple(np.add(b.peduncle_top, P_PG)),
-                occluded_confidence if b.occluded else visible_confidence,
-            )
-            for b in bunches
+
+        def hidden(b, camera) -> bool:
+            return b.occluded and (b.hidden_from == "all" or camera == "head")
+
+        table = {
+            camera: {
+                b.name: ScriptedBunch(
+                    tuple(np.add(b.peduncle_top, P_PG)),
+                    occluded_confidence if hidden(b, camera) else visible_confidence,
+                )
+                for b in bunches
+            }
+            for camera in cameras
         }
-        return cls({camera: dict(row) for camera in cameras}, config)
+        return cls(table, config)
 
     def _detect(self, context, request: PerceptionRequest) -> list[Detection]:
         rows = self._table.get(request.camera, {})

@@ -2,13 +2,21 @@
 
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform
+from pydrake.common.eigen_geometry import Quaternion
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from canopies_drake.scenarios import BunchConfig, HarvestConfig, PerceptionConfig
-from canopies_drake.systems.harvest_fsm import HarvestFSM, Phase
-from canopies_drake.systems.perception import ScriptedPerception
+from canopies_drake.kinematics import RobotKinematics
+from canopies_drake.scenarios import BunchConfig, HarvestConfig, PerceptionConfig, load_robot_config
+from canopies_drake.systems.harvest_fsm import HarvestFSM, Phase, approach_pose, wrist_view_pose
+from canopies_drake.systems.perception import (
+    CAMERA_FRAMES,
+    Detection,
+    ScriptedBunch,
+    ScriptedPerception,
+    grasp_point_above,
+)
 
 SIDES = ("left", "right")
 HOME_B = {
@@ -17,18 +25,20 @@ HOME_B = {
 }
 TOP = [-0.1, 0.8, 1.7]
 G = np.add(TOP, [0.0, 0.0, -0.03])
+TORSO_B = [-0.25, 0.0, 1.0]
 
 
 class Rig:
     """FSM + scripted perception; the test plays the arms (motions finish after ``motion``
-    seconds) and the F/T filters (``contact``)."""
+    seconds, the tool then at the motion's last waypoint) and the F/T filters (``contact``).
+    ``perception`` replaces the scripted table's detector."""
 
-    def __init__(self, table, config=None, motion=0.3):
+    def __init__(self, table, config=None, motion=0.3, perception=None):
         builder = DiagramBuilder()
-        self.fsm = builder.AddSystem(
-            HarvestFSM(config or HarvestConfig(), HOME_B, [-0.25, 0.0, 1.0])
+        self.fsm = builder.AddSystem(HarvestFSM(config or HarvestConfig(), HOME_B, TORSO_B))
+        perception = builder.AddSystem(
+            perception or ScriptedPerception(table, PerceptionConfig(latency=0.1))
         )
-        perception = builder.AddSystem(ScriptedPerception(table, PerceptionConfig(latency=0.1)))
         builder.Connect(
             self.fsm.GetOutputPort("perception_request"),
             perception.GetInputPort("perception_request"),
@@ -73,6 +83,11 @@ class Rig:
                 rid, due = self.pending.get(s, (0, np.inf))
                 if t >= due:
                     self.done[s].GetMutableData().set_value(np.array([1.0, float(rid)]))
+                    if goal.request_id == rid and goal.waypoints:
+                        p, quat = goal.waypoints[-1]
+                        self.tcp[s] = RigidTransform(Quaternion(np.asarray(quat)), np.asarray(p))
+                        self.X[s].GetMutableData().set_value(self.tcp[s])
+                    self.pending[s] = (rid, np.inf)
             self.sim.AdvanceTo(t + 0.02)
             if until is not None and self.phase() == until:
                 return True
@@ -237,3 +252,175 @@ def test_the_head_keeps_its_heading_in_world_when_the_base_and_torso_turn():
     q.FixValue(c, np.r_[0.3, 0.1, 0.7, -0.25, np.zeros(15)])
     rig.run(0.1)
     np.testing.assert_allclose(rig.out("head_position_command"), [-0.2, 0.5])
+
+
+# --- Wrist-camera viewpoints ---------------------------------------------------------------------
+
+VIEWS = [[0.0, 0.0], [0.0, 20.0], [30.0, 0.0], [-30.0, 0.0], [0.0, -15.0]]
+
+
+def view_goals(rig):
+    """(view index, TCP goal position) of each move_to_view the FSM entered, in order."""
+    goals = []
+    for e in rig.out("events"):
+        if e.phase == "move_to_view" and e.kind == "transition":
+            goals.append(dict(e.detail)["view"])
+    return goals
+
+
+class SeenFrom(ScriptedPerception):
+    """Scripted head answer; the left wrist camera finds the peduncle only when the tool is at
+    one of ``poses`` (TCP positions), and sees it at confidence 0.3 elsewhere."""
+
+    def __init__(self, rig_tcp, head_confidence, poses, aim=G):
+        super().__init__({"head": {"bunch_a": (tuple(aim), head_confidence)}}, PERCEPTION)
+        self._tcp, self._poses = rig_tcp, [np.asarray(p) for p in poses]
+
+    def _detect(self, context, request):
+        if request.camera == "head":
+            return super()._detect(context, request)
+        at = self._tcp()
+        found = any(np.linalg.norm(at - p) < 1e-6 for p in self._poses)
+        confidence = 0.97 if found else 0.3
+        return [
+            Detection(
+                "bunch_a",
+                G - [0, 0, 0.13],
+                G,
+                confidence,
+                request.camera,
+                request.request_id,
+                context.get_time(),
+                found,
+            )
+        ]
+
+
+PERCEPTION = PerceptionConfig(latency=0.1)
+
+
+def view_tcp(k, config=None, aim=G):
+    config = config or HarvestConfig(views=VIEWS)
+    azimuth, elevation = config.views[k]
+    p, _, _ = wrist_view_pose(
+        aim, TORSO_B, azimuth, elevation, config.view_distance, config.wrist_camera_T
+    )
+    return p
+
+
+def rig_seeing_from(views_found, config=None, head_confidence=0.3, motion=0.3):
+    config = config or HarvestConfig(views=VIEWS)
+    holder = {}
+    perception = SeenFrom(
+        lambda: holder["rig"].tcp["left"].translation(),
+        head_confidence,
+        [view_tcp(k, config) for k in views_found],
+    )
+    rig = holder["rig"] = Rig(None, config, motion=motion, perception=perception)
+    return rig
+
+
+def test_wrist_viewpoints_are_tried_in_order_and_the_first_that_finds_the_peduncle_wins():
+    rig = rig_seeing_from(views_found=[2, 3])
+    assert rig.run(20.0, until=Phase.PRE_GRASP)
+    assert view_goals(rig) == [0, 1, 2]  # view 3 would find it too: never tried
+    assert phases(rig.kinds()) == ["detect_head"] + ["move_to_view", "detect_wrist"] * 3 + [
+        "pre_grasp"
+    ]
+    pre = [e for e in rig.out("events") if e.phase == "pre_grasp"][0]
+    assert dict(pre.detail)["camera"] == "wrist" and dict(pre.detail)["view"] == 2
+    assert "help_request" not in [k for k, _ in rig.kinds()]
+    # Each failed view reports what the wrist camera saw.
+    moves = [dict(e.detail) for e in rig.out("events") if e.phase == "move_to_view"]
+    assert [m.get("confidence") for m in moves] == [0.3, 0.3, 0.3]
+    assert moves[0]["views_reachable"] == [0, 1, 2, 3, 4]
+    assert rig.run(20.0, until=Phase.DONE)
+    assert ("release", "home") in rig.kinds()
+
+
+def test_each_viewpoint_aims_the_wrist_camera_at_the_peduncle_from_view_distance():
+    config = HarvestConfig(views=VIEWS)
+    for azimuth, elevation in VIEWS:
+        p, quat, v = wrist_view_pose(
+            G, TORSO_B, azimuth, elevation, config.view_distance, config.wrist_camera_T
+        )
+        R = RotationMatrix(Quaternion(quat)).matrix()
+        p_camera = p + R @ config.wrist_camera_T
+        np.testing.assert_allclose(p_camera + config.view_distance * R[:, 2], G, atol=1e-12)
+        np.testing.assert_allclose(R[:, 2], v, atol=1e-12)
+        assert abs(R[2, 0]) < 1e-12  # TCP x horizontal, as in the approach
+        # Elevation > 0: above, looking down; azimuth > 0: the line of sight turned toward
+        # the base's forward axis (+x here).
+        straight = np.array([G[0] - TORSO_B[0], G[1] - TORSO_B[1]])
+        straight /= np.linalg.norm(straight)
+        assert np.degrees(np.arcsin(-v[2])) == pytest.approx(elevation)
+        cross = v[0] * straight[1] - v[1] * straight[0]
+        turn = np.degrees(np.arctan2(cross, v[:2] @ straight))
+        assert turn == pytest.approx(azimuth)  # clockwise seen from above, for the left arm
+    # The straight-on view is the approach's orientation.
+    _, quat, _ = wrist_view_pose(G, TORSO_B, 0.0, 0.0, 0.4, config.wrist_camera_T)
+    np.testing.assert_allclose(quat, approach_pose(G, TORSO_B)[0])
+    # Mirror images for the two arms: the same azimuth turns both lines of sight forward.
+    g_right = G * [1, -1, 1]
+    _, _, v_left = wrist_view_pose(G, TORSO_B, 30.0, 0.0, 0.4, config.wrist_camera_T)
+    _, _, v_right = wrist_view_pose(g_right, TORSO_B, 30.0, 0.0, 0.4, config.wrist_camera_T)
+    np.testing.assert_allclose(v_right, v_left * [1, -1, 1], atol=1e-12)
+
+
+def test_the_wrist_camera_frame_is_the_models():
+    robot = load_robot_config()
+    plant = RobotKinematics(robot).plant
+    instance = plant.GetModelInstanceByName("canopies_robot")
+    context = plant.CreateDefaultContext()
+    for side in SIDES:
+        T = plant.GetFrameByName(f"{side}_tcp", instance)
+        C = plant.GetFrameByName(CAMERA_FRAMES[f"{side}_wrist"], instance)
+        X_TC = C.CalcPose(context, T)
+        np.testing.assert_allclose(X_TC.translation(), HarvestConfig().wrist_camera_T, atol=1e-6)
+        np.testing.assert_allclose(X_TC.rotation().matrix()[:, 2], [0, 0, 1], atol=1e-5)
+
+
+def test_when_every_wrist_viewpoint_fails_the_robot_asks_for_help():
+    rig = rig_seeing_from(views_found=[])
+    assert rig.run(30.0, until=Phase.GUIDED)
+    assert view_goals(rig) == [0, 1, 2, 3, 4]
+    (help_event,) = [e for e in rig.out("events") if e.kind == "help_request"]
+    assert "nor from any wrist viewpoint" in dict(help_event.detail)["reason"]
+    assert list(rig.out("help_request")) == [1.0, 0.0]
+
+
+def test_unreachable_viewpoints_are_skipped_and_with_none_the_robot_asks_at_once():
+    # The looking-down view's TCP is 6.5 cm above the peduncle point (1.67 m): above 1.7 m.
+    config = HarvestConfig(views=VIEWS, view_height=[0.9, 1.7])
+    assert view_tcp(1, config)[2] > 1.7 > view_tcp(0, config)[2]
+    rig = rig_seeing_from(views_found=[4], config=config)
+    assert rig.run(30.0, until=Phase.PRE_GRASP)
+    assert view_goals(rig) == [0, 2, 3, 4]
+    first = [dict(e.detail) for e in rig.out("events") if e.phase == "move_to_view"][0]
+    assert first["views_reachable"] == [0, 2, 3, 4]
+    # Nothing within reach of the torso axis: help without moving to any viewpoint.
+    rig = rig_seeing_from(views_found=[0], config=HarvestConfig(views=VIEWS, view_reach=0.3))
+    assert rig.run(10.0, until=Phase.GUIDED)
+    assert view_goals(rig) == []
+    (help_event,) = [e for e in rig.out("events") if e.kind == "help_request"]
+    assert "no wrist viewpoint reachable" in dict(help_event.detail)["reason"]
+
+
+def test_a_view_motion_that_does_not_finish_moves_on_to_the_next_viewpoint():
+    config = HarvestConfig(views=VIEWS[:3], motion_timeout=1.0)
+    rig = rig_seeing_from(views_found=[0], config=config, motion=np.inf)
+    assert rig.run(10.0, until=Phase.GUIDED)
+    kinds = [k for k, _ in rig.kinds() if k != "transition"]
+    assert kinds == ["view_timeout"] * 3 + ["help_request"]
+    assert view_goals(rig) == [0, 1, 2]
+
+
+def test_without_a_peduncle_pixel_the_views_aim_above_the_berries():
+    p_bunch = G - [0.0, 0.0, 0.13] + [0.01, -0.02, -0.015]  # the head's estimate
+    table = {"head": {"bunch_a": ScriptedBunch(None, 0.0, tuple(p_bunch))}}
+    rig = Rig(table, HarvestConfig(views=VIEWS))
+    assert rig.run(5.0, until=Phase.DETECT_WRIST)
+    aim = grasp_point_above(p_bunch)
+    np.testing.assert_allclose(aim, G + [0.01, -0.02, -0.015])
+    p, quat = rig.out("goal_left").waypoints[-1]
+    np.testing.assert_allclose(p, view_tcp(0, aim=aim), atol=1e-12)

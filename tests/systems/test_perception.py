@@ -5,27 +5,44 @@ import math
 
 import numpy as np
 import pytest
+from pydrake.common.eigen_geometry import Quaternion
 from pydrake.common.value import AbstractValue
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.geometry import Role
+from pydrake.math import RotationMatrix
+from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.solvers import Solve
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from canopies_drake.scenarios import CAMERAS, PerceptionConfig, load_robot_config, load_scenario
-from canopies_drake.station.sim_station import make_simulated_station
+from canopies_drake.joint_order import ARM_JOINTS, MEASURED_JOINTS, TORSO_JOINTS
+from canopies_drake.kinematics import RobotKinematics
+from canopies_drake.scenarios import (
+    CAMERAS,
+    HarvestConfig,
+    PerceptionConfig,
+    load_robot_config,
+    load_scenario,
+)
+from canopies_drake.station.servos import robot_index_map
+from canopies_drake.station.sim_station import home_positions, make_simulated_station
 from canopies_drake.station.vineyard import BERRY_RADII, P_PG, PEDUNCLE_LENGTH
+from canopies_drake.systems.harvest_fsm import wrist_view_pose
 from canopies_drake.systems.perception import (
     CAMERA_FRAMES,
     Detection,
     PerceptionRequest,
     ScriptedBunch,
     ScriptedPerception,
+    add_cameras,
     add_perception,
     aim_head_camera,
     bunch_labels,
     camera_info,
+    confidence_of_fraction,
     detect_bunches,
     expected_peduncle_pixels,
+    peduncle_silhouette,
 )
 
 ZERO_INPUTS = {
@@ -178,7 +195,7 @@ def test_bunch_points_are_the_berries_centres(rig):
     assert error("bunch_0") < 0.04  # cut by the image's left border
 
 
-def test_hiding_half_a_peduncle_halves_its_confidence(rig):
+def test_hiding_half_a_peduncle_leaves_half_of_it_visible(rig):
     label, depth, X_WC = rig.head_images
     labels = bunch_labels(rig.station)
     info = camera_info(CONFIG.head)
@@ -193,7 +210,9 @@ def test_hiding_half_a_peduncle_halves_its_confidence(rig):
     leaf = rig.station.plant.GetBodyByName("leaf_bunch_1")
     hidden[upper] = int(leaf.index())  # as if a leaf hid the peduncle's upper half
     half = {d.bunch: d for d in detect_bunches(hidden, depth, X_WC, info, labels, exact, **args)}
-    assert half["bunch_2"].confidence == pytest.approx(full["bunch_2"].confidence / 2, rel=0.1)
+    assert full["bunch_2"].confidence == 1.0
+    # Visible fraction 1/2: a third of the way up the ramp from 0.3 to 0.9.
+    assert half["bunch_2"].confidence == pytest.approx(1 / 3, abs=0.05)
     assert not half["bunch_2"].peduncle_found and half["bunch_0"] == full["bunch_0"]
 
 
@@ -382,3 +401,266 @@ def test_renderer_lives_in_its_own_scene_graph(rig):
     for key, g in copy_keys.items():
         X_copy = query.GetPoseInWorld(g)
         assert X_copy.IsNearlyEqualTo(station_query.GetPoseInWorld(source_keys[key]), 1e-12)
+
+
+# --- Confidence: the visible fraction of the peduncle --------------------------------------------
+
+EXACT = PerceptionConfig(pixel_noise_std=0.0, depth_noise_std=0.0)
+
+
+class PosedScene:
+    """A scenario's station and cameras posed directly (no simulation): the robot at home
+    with the head aimed at the bunches as the diagram aims it, or an arm moved by inverse
+    kinematics so that its wrist camera looks from a given viewpoint."""
+
+    def __init__(self, scenario):
+        self.scenario = scenario
+        self.bunches = {b.name: b for b in scenario.vineyard.layout()}
+        self.robot = load_robot_config()
+        builder = DiagramBuilder()
+        self.station = make_simulated_station(scenario, self.robot)
+        builder.AddSystem(self.station.diagram)
+        self.sensors = add_cameras(builder, self.station, EXACT)
+        self.diagram = builder.Build()
+        self.context = self.diagram.CreateDefaultContext()
+        self.labels = bunch_labels(self.station)
+        plant = self.station.plant
+        self.q = home_positions(self.robot, scenario.initial_base_pose)
+        self.station.set_robot_positions(self.context, self.q)
+        middle = np.mean([b.peduncle_top for b in self.bunches.values()], axis=0)
+        plant_context = plant.GetMyContextFromRoot(self.context)
+        self.head = aim_head_camera(plant, plant_context, self.station.robot, middle)
+        self.station.set_robot_positions(self.context, self.q, self.head)
+        self.kinematics = RobotKinematics(self.robot).plant
+
+    def images(self, camera):
+        sensor = self.sensors[camera]
+        context = sensor.GetMyContextFromRoot(self.context)
+        return (
+            sensor.label_image_output_port().Eval(context).data[:, :, 0].copy(),
+            sensor.depth_image_32F_output_port().Eval(context).data[:, :, 0].copy(),
+            sensor.body_pose_in_world_output_port().Eval(context),
+        )
+
+    def detect(self, camera, label=None):
+        image, depth, X_WC = self.images(camera)
+        label = image if label is None else label
+        info = camera_info(EXACT.camera(camera))
+        detections = detect_bunches(
+            label, depth, X_WC, info, self.labels, EXACT, camera=camera, request_id=1, time=0.0
+        )
+        return {d.bunch: d for d in detections}
+
+    def look_from(self, side, p_WT, quat) -> bool:
+        """Moves ``side``'s arm and the torso (base parked) so that its TCP is at (p_WT,
+        quat); False (and the robot unchanged) when inverse kinematics finds no solution."""
+        plant = self.kinematics
+        instance = plant.GetModelInstanceByName("canopies_robot")
+        iq, _ = robot_index_map(plant, instance, MEASURED_JOINTS)
+        ik = InverseKinematics(plant)
+        q0 = plant.GetPositions(plant.CreateDefaultContext(), instance)
+        q0[iq] = self.q
+        free = {iq[MEASURED_JOINTS.index(n)] for n in (*ARM_JOINTS[side], *TORSO_JOINTS)}
+        for i in set(range(len(q0))) - free:
+            ik.prog().AddBoundingBoxConstraint(q0[i], q0[i], ik.q()[i])
+        tcp = plant.GetFrameByName(f"{side}_tcp", instance)
+        p = np.asarray(p_WT)
+        ik.AddPositionConstraint(tcp, np.zeros(3), plant.world_frame(), p - 1e-3, p + 1e-3)
+        R = RotationMatrix(Quaternion(np.asarray(quat)))
+        ik.AddOrientationConstraint(tcp, RotationMatrix(), plant.world_frame(), R, 0.01)
+        ik.prog().AddQuadraticErrorCost(np.eye(len(q0)), q0, ik.q())
+        ik.prog().SetInitialGuess(ik.q(), q0)
+        result = Solve(ik.prog())
+        if not result.is_success():
+            return False
+        q = self.q.copy()
+        q[:] = result.GetSolution(ik.q())[iq]
+        self.station.set_robot_positions(self.context, q, self.head)
+        return True
+
+    def wrist_views(self, name, config=None):
+        """(view index, wrist detection of bunch ``name``) from each of the FSM's viewpoints
+        (aimed at the true grasp point) that inverse kinematics reaches, the robot back home
+        after each."""
+        config = config or HarvestConfig()
+        bunch = self.bunches[name]
+        side = "left" if bunch.peduncle_top[1] > self.q[1] else "right"
+        torso_W = np.add(self.q[:2], [-0.25, 0.0]).tolist() + [0.0]
+        seen = []
+        for k, (azimuth, elevation) in enumerate(config.views):
+            p, quat, _ = wrist_view_pose(
+                grasp_point(bunch),
+                torso_W,
+                azimuth,
+                elevation,
+                config.view_distance,
+                config.wrist_camera_T,
+            )
+            if self.look_from(side, p, quat):
+                seen.append((k, self.detect(f"{side}_wrist").get(name)))
+            self.station.set_robot_positions(self.context, self.q, self.head)
+        return seen
+
+
+def random_row(seed):
+    return load_scenario("random_row_harvest", [f"vineyard.random_bunches.seed={seed}"])
+
+
+def test_the_confidence_is_a_ramp_of_the_visible_fraction():
+    ramp = [confidence_of_fraction(f, CONFIG) for f in (0.0, 0.3, 0.5, 0.6, 0.84, 0.9, 1.0, 1.1)]
+    assert ramp == pytest.approx([0.0, 0.0, 1 / 3, 0.5, 0.9, 1.0, 1.0, 1.0])
+    other = PerceptionConfig(visible_fraction_zero=0.5, visible_fraction_full=0.7)
+    assert confidence_of_fraction(0.6, other) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="visible_fraction_full"):
+        PerceptionConfig(visible_fraction_zero=0.5, visible_fraction_full=0.5).validate()
+
+
+def test_the_area_model_is_right_and_the_pixel_count_of_a_thin_stem_is_not_its_area():
+    """Why the former confidence (pixels over the analytic area) read 0.84-0.91 for visible
+    stems: the rendered outline is the analytic one, but a stem a few pixels wide covers a
+    whole pixel more or less in every row, depending on where its edges fall."""
+    ratios = []
+    for seed in (1, 2, 4):
+        scene = PosedScene(random_row(seed))
+        label, _, X_WC = scene.images("head")
+        info = camera_info(EXACT.head)
+        R_CW = X_WC.rotation().inverse().matrix()
+        for name, bunch in scene.bunches.items():
+            if bunch.occluded:
+                continue
+            p_C = X_WC.inverse() @ grasp_point(bunch)
+            outline = peduncle_silhouette(info, p_C, R_CW @ [0.0, 0.0, 1.0])
+            x, y = outline.T
+            area = abs(x @ np.roll(y, -1) - y @ np.roll(x, -1)) / 2
+            assert expected_peduncle_pixels(info, p_C, R_CW[:, 2]) == pytest.approx(area, rel=0.02)
+            rows = np.unique(np.nonzero(label == scene.labels[name].peduncle)[0])
+            pixels = np.count_nonzero(label == scene.labels[name].peduncle)
+            assert abs(pixels - area) <= len(rows) + 5  # a pixel per row, and the berries
+            ratios.append(pixels / area)
+    assert min(ratios) < 0.92 and max(ratios) > 1.05, ratios
+
+
+@pytest.mark.parametrize("seed", range(1, 13))
+def test_the_head_camera_is_sure_of_every_visible_peduncle_of_a_random_row(seed):
+    scene = PosedScene(random_row(seed))
+    detections = scene.detect("head")
+    for name, bunch in scene.bunches.items():
+        d = detections[name]
+        if bunch.occluded:
+            assert d.confidence < 0.5 and not d.peduncle_found, (name, d.confidence)
+        else:
+            assert d.confidence >= 0.95 and d.peduncle_found, (name, d.confidence)
+
+
+HEIGHTS = [1.40, 1.53, 1.67, 1.80]
+
+
+@pytest.fixture(scope="module", params=[HEIGHTS, HEIGHTS[::-1]], ids=["rising", "falling"])
+def tall_row(request):
+    """Four visible bunches along the row at peduncle tops of 1.40-1.80 m (cane at 1.85 m)."""
+    bunches = ", ".join(
+        f"{{name: b{i}, peduncle_top: [{x}, 0.78, {z}], mass: 0.3}}"
+        for i, (x, z) in enumerate(zip((-0.2, 0.1, 0.4, 0.7), request.param, strict=True))
+    )
+    scenario = load_scenario(
+        "home_pose", ["vineyard.cane_height=1.85", f"vineyard.bunches=[{bunches}]"]
+    )
+    return PosedScene(scenario)
+
+
+def test_visible_peduncles_at_every_height_and_along_the_row_score_at_least_0_95(tall_row):
+    detections = tall_row.detect("head")
+    for name in tall_row.bunches:
+        assert detections[name].confidence >= 0.95, (name, detections[name].confidence)
+    for name in tall_row.bunches:
+        views = [(k, d) for k, d in tall_row.wrist_views(name) if d is not None]
+        assert views, name  # some viewpoint of the FSM reaches it
+        # From any reachable viewpoint whose camera sees the stem whole (another bunch may
+        # stand in front of it from a slanted one), the wrist camera is sure of it.
+        assert max(d.confidence for _, d in views) >= 0.95, (name, views)
+        straight = dict(views).get(0)
+        if straight is not None:
+            assert straight.confidence >= 0.95, (name, straight.confidence)
+
+
+def test_a_peduncle_behind_its_leaves_scores_below_0_5_from_every_camera():
+    scene = PosedScene(load_scenario("home_pose"))
+    assert scene.detect("head")["bunch_1"].confidence < 0.5
+    views = scene.wrist_views("bunch_1")
+    assert len(views) >= 4  # most viewpoints reachable; none sees past the leaves
+    for k, d in views:
+        assert d is None or d.confidence < 0.5, (k, d.confidence)
+
+
+def test_a_peduncle_hidden_from_the_head_only_is_seen_from_a_wrist_viewpoint():
+    scene = PosedScene(load_scenario("wrist_retry_harvest"))
+    (name,) = scene.bunches
+    head = scene.detect("head")[name]
+    assert head.confidence < 0.5 and not head.peduncle_found
+    confidences = {k: (d.confidence if d else 0.0) for k, d in scene.wrist_views(name)}
+    assert confidences[0] < 0.5  # straight on, the leaf is in the way too
+    assert max(confidences.values()) >= 0.95, confidences
+
+
+def _slide_a_leaf(scene, camera, name, axis, reverse=False):
+    """The detections of ``name`` as a leaf label covers its peduncle pixels one image row
+    (axis 0) or column (axis 1) more at a time, from the top / left (or the other side), with
+    the fraction of them still visible."""
+    label, _, _ = scene.images(camera)
+    stem = label == scene.labels[name].peduncle
+    leaf = int(scene.station.plant.GetBodyByName("cane").index())
+    lines = np.unique(np.nonzero(stem)[axis])
+    lines = lines[::-1] if reverse else lines
+    out = []
+    for k in range(len(lines) + 1):
+        covered = label.copy()
+        hide = np.isin(np.indices(label.shape)[axis], lines[:k]) & stem
+        covered[hide] = leaf
+        out.append((1 - hide.sum() / stem.sum(), scene.detect(camera, covered)[name]))
+    return out
+
+
+@pytest.mark.parametrize(
+    "camera, axis, reverse",
+    [
+        ("head", 0, False),
+        ("head", 0, True),
+        ("head", 1, False),
+        ("left_wrist", 1, False),
+        ("left_wrist", 0, True),
+    ],
+)
+def test_the_confidence_falls_with_the_hidden_fraction_as_a_leaf_slides_over(camera, axis, reverse):
+    scene = PosedScene(load_scenario("home_pose"))
+    if camera != "head":  # the wrist camera straight on (its image rolled: the stem across)
+        config = HarvestConfig()
+        p, quat, _ = wrist_view_pose(
+            grasp_point(scene.bunches["bunch_2"]),
+            [-0.25, 0.0, 0.0],
+            0.0,
+            0.0,
+            config.view_distance,
+            config.wrist_camera_T,
+        )
+        assert scene.look_from("left", p, quat)
+    slide = _slide_a_leaf(scene, camera, "bunch_2", axis, reverse)
+    assert len(slide) > 6
+    confidence = [d.confidence for _, d in slide]
+    assert confidence[0] >= 0.95 and confidence[-1] == 0.0
+    assert all(b <= a for a, b in zip(confidence, confidence[1:], strict=False)), confidence
+    # The ramp of the fraction of the stem's pixels left in view, to a pixel row or column.
+    for f_true, d in slide:
+        assert d.confidence == pytest.approx(confidence_of_fraction(f_true, EXACT), abs=0.08)
+
+
+def test_the_scripted_confidences_sit_in_the_rendered_detectors_bands():
+    config = PerceptionConfig()
+    assert config.scripted_visible_confidence >= 0.95
+    assert config.scripted_occluded_confidence < 0.5
+    bunches = load_scenario("wrist_retry_harvest").vineyard.bunches
+    perception = ScriptedPerception.from_bunches(bunches, PerceptionConfig(latency=0.0))
+    rig = ScriptedRig(perception)
+    for request_id, camera in enumerate(CAMERAS, start=1):
+        rig.request(request_id, camera)
+        (d,), _ = rig.advance_to(0.1 * request_id)
+        assert d.peduncle_found == (camera != "head"), camera
