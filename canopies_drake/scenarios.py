@@ -433,8 +433,11 @@ class RandomBunches:
     """Seeded random bunches along the cane, added after the listed ones: ``count`` bunches
     with the peduncle top at a uniform x in ``x_range`` (W, m), ``depth_range`` [m] below the
     cane, a uniform mass in ``mass_range`` [kg], hidden behind a leaf with probability
-    ``occluded_probability``, and at least ``min_spacing`` [m] (along x) from every other
-    bunch. ``seed`` also jitters the canopy's leaves. The same seed gives the same row."""
+    ``occluded_probability`` (and then, with probability ``head_only_probability``, from the
+    head camera only: ``BunchConfig.hidden_from: head``, the wrist camera can find it), and at
+    least ``min_spacing`` [m] (along x) from every other bunch. ``seed`` also jitters the
+    canopy's leaves. The same seed gives the same row (the head-only draws come from a stream
+    of their own, so a row's bunches do not depend on ``head_only_probability``)."""
 
     count: int = 0
     seed: int = 0
@@ -442,6 +445,7 @@ class RandomBunches:
     depth_range: list[float] = field(default_factory=lambda: [0.08, 0.14])
     mass_range: list[float] = field(default_factory=lambda: [0.2, 0.45])
     occluded_probability: float = 0.0
+    head_only_probability: float = 0.0
     min_spacing: float = 0.2
 
     def validate(self) -> None:
@@ -457,10 +461,9 @@ class RandomBunches:
             )
         if not (0.05 <= self.mass_range[0] and self.mass_range[1] <= 2.0):
             raise ValueError(f"mass_range: expected masses in 0.05..2 kg, got {self.mass_range}")
-        if not 0 <= self.occluded_probability <= 1:
-            raise ValueError(
-                f"occluded_probability: expected 0..1, got {self.occluded_probability}"
-            )
+        for key in ("occluded_probability", "head_only_probability"):
+            if not 0 <= getattr(self, key) <= 1:
+                raise ValueError(f"{key}: expected 0..1, got {getattr(self, key)}")
         if not self.min_spacing >= 0:
             raise ValueError(f"min_spacing: expected >= 0 m, got {self.min_spacing}")
 
@@ -502,6 +505,7 @@ class VineyardConfig:
                 f"apart in x_range {spec.x_range} beside the listed ones; widen x_range, "
                 "lower min_spacing or count"
             )
+        head_only = np.random.default_rng([spec.seed, 1]).uniform(size=spec.count)
         for i, x in enumerate(sorted(float(x) for x in xs)):
             depth = float(rng.uniform(*spec.depth_range))
             bunches.append(
@@ -510,6 +514,7 @@ class VineyardConfig:
                     peduncle_top=[x, self.cane_y, self.cane_height - depth],
                     mass=round(float(rng.uniform(*spec.mass_range)), 3),
                     occluded=bool(rng.uniform() < spec.occluded_probability),
+                    hidden_from="head" if head_only[i] < spec.head_only_probability else "all",
                 )
             )
         return bunches

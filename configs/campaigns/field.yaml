@@ -10,6 +10,8 @@ axes:
   # The row: positions along the cane, depths and masses drawn from this seed within the ranges.
   - {path: vineyard.random_bunches.seed, integers: [0, 999999]}
   - {path: vineyard.random_bunches.occluded_probability, uniform: [0.0, 0.6]}
+  # Of the hidden peduncles, the share a leaf hides from the head only (the wrist camera's case).
+  - {path: vineyard.random_bunches.head_only_probability, uniform: [0.0, 1.0]}
   # Heavier bunches (kg), hanging lower (m below the cane), spread further along it (m).
   - {path: "vineyard.random_bunches.mass_range[1]", uniform: [0.3, 1.0]}
   - {path: "vineyard.random_bunches.depth_range[1]", uniform: [0.12, 0.2]}

@@ -56,6 +56,32 @@ def test_semi_autonomous_harvest_asks_is_guided_waits_3_s_then_cuts_on_its_own()
 
 
 @pytest.mark.slow
+def test_the_wrist_camera_finds_a_peduncle_the_head_cannot_see():
+    # Figure 3's wrist branch: a leaf hides the peduncle from the head's low line of sight;
+    # the straight-on wrist view is blocked too, the view from above finds it: no help.
+    run = simulate(load_scenario("wrist_retry_harvest"))
+    verdict = run.summary["verdict"]
+    assert verdict["pass"], verdict
+    kinds = [e["kind"] for e in run.events]
+    assert "help_request" not in kinds and "guided_end" not in kinds
+    (grasp,) = [e for e in run.events if e["phase"] == "pre_grasp"]
+    assert grasp["camera"] == "wrist" and grasp["confidence"] >= 0.9
+    views = [e["view"] for e in run.events if e["phase"] == "detect_wrist"]
+    assert views == sorted(views) and views[-1] == grasp["view"]
+
+
+@pytest.mark.slow
+def test_help_is_asked_only_after_every_reachable_wrist_view_failed():
+    run = simulate(load_scenario("semi_autonomous_harvest", ["duration=14.0"]))
+    (first, *_) = [e for e in run.events if e["phase"] == "move_to_view"]
+    tried = [e["view"] for e in run.events if e["phase"] == "detect_wrist"]
+    assert tried == first["views_reachable"] and tried
+    help_request = next(e for e in run.events if e["kind"] == "help_request")
+    last_look = max(e["time"] for e in run.events if e["phase"] == "detect_wrist")
+    assert help_request["time"] > last_look
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 3])
 def test_a_random_row_is_harvested_bunch_by_bunch(seed):
     # Seed 1: three visible bunches. Seed 3: the second needs help (the wrist camera misses

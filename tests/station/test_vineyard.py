@@ -1,5 +1,6 @@
 """The vineyard: bunch masses and heights, and leaves that hide the occluded peduncles."""
 
+import dataclasses
 import re
 
 import numpy as np
@@ -106,6 +107,25 @@ def test_a_seeded_random_row_is_reproducible_spaced_and_in_range():
     assert plant.HasModelInstanceNamed("vineyard")
 
 
+KEY = "vineyard.random_bunches.head_only_probability"
+
+
+def test_head_only_occlusion_changes_nothing_else_in_the_row():
+    rows = [
+        load_scenario(
+            "home_pose",
+            [*RANDOM_ROW, "vineyard.random_bunches.count=5", f"{KEY}={p}"],
+        ).vineyard.layout()[3:]
+        for p in (0.0, 0.5, 1.0)
+    ]
+    strip = [[dataclasses.replace(b, hidden_from="all") for b in row] for row in rows]
+    assert strip[0] == strip[1] == strip[2]  # same places, masses and occlusions
+    assert any(b.occluded for b in rows[0])
+    assert all(b.hidden_from == "all" for b in rows[0])
+    assert all(b.hidden_from == "head" for b in rows[2])
+    assert {b.hidden_from for b in rows[1]} <= {"all", "head"}
+
+
 @pytest.mark.parametrize(
     "override, message",
     [
@@ -113,6 +133,7 @@ def test_a_seeded_random_row_is_reproducible_spaced_and_in_range():
         ("vineyard.random_bunches.x_range=[0.5, 0.1]", "vineyard.random_bunches.x_range"),
         ("vineyard.random_bunches.mass_range=[0.01, 0.3]", "vineyard.random_bunches.mass_range"),
         ("vineyard.random_bunches.count=-1", "vineyard.random_bunches.count"),
+        (f"{KEY}=1.5", f"{KEY}: expected 0..1, got 1.5"),
         ("vineyard.random_bunches.cuont=2", "vineyard.random_bunches.cuont: unknown key"),
     ],
 )
