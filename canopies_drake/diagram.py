@@ -100,6 +100,14 @@ def _robot_positions(plant, instance, q_measured) -> np.ndarray:
     return q
 
 
+def _velocity_scale(scenario: Scenario, held) -> np.ndarray:
+    """The per-command scale of the velocity limits: ``scenario.velocity_scale``, 0 for the
+    ``held`` commands (their limits are zero: the controller never moves them)."""
+    scale = np.full(len(COMMANDED_VELOCITIES), scenario.velocity_scale)
+    scale[[COMMANDED_VELOCITIES.index(n) for n in held]] = 0.0
+    return scale
+
+
 def home_tcp_in_base(robot: RobotConfig) -> dict:
     """Each side's home TCP pose (p, quaternion wxyz) in the base frame B (base at origin)."""
     state = RobotKinematics(robot).compute(home_positions(robot))
@@ -248,9 +256,9 @@ def build_harvest_diagram(
         builder.Connect(S.GetOutputPort(f"wrench_S_{s}"), f.GetInputPort("wrench_S"))
         builder.Connect(q, f.GetInputPort("joint_position_measured"))
 
+    scale = _velocity_scale(scenario, scenario.harvest.held)
     ctrl = builder.AddNamedSystem(
-        "hqp_controller",
-        HQPControllerSystem(robot, controller, home, scenario.hierarchy, scenario.velocity_scale),
+        "hqp_controller", HQPControllerSystem(robot, controller, home, scenario.hierarchy, scale)
     )
     builder.Connect(q, ctrl.GetInputPort("joint_position_measured"))
     builder.Connect(
@@ -395,9 +403,7 @@ def build_lab_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Har
     trajectory = builder.AddNamedSystem(
         "trajectory_generator", TrajectoryGenerator(period=controller.period)
     )
-    # Held commands get zero velocity limits (per-command scale).
-    scale = np.full(len(COMMANDED_VELOCITIES), scenario.velocity_scale)
-    scale[[COMMANDED_VELOCITIES.index(n) for n in scenario.lab.held]] = 0.0
+    scale = _velocity_scale(scenario, scenario.lab.held)
     ctrl = builder.AddNamedSystem(
         "hqp_controller", HQPControllerSystem(robot, controller, home, scenario.hierarchy, scale)
     )

@@ -543,6 +543,14 @@ class HarvestConfig:
     T's z). A viewpoint is reachable when its TCP goal is at most ``view_reach`` from the
     torso axis horizontally and ``view_height`` [low, high] above the base (the parked-base
     envelope of the model's arms), and its motion ends within ``motion_timeout``.
+
+    ``held`` names commanded velocities (:data:`canopies_drake.joint_order.COMMANDED_VELOCITIES`)
+    whose limits are zero while harvesting. By default the base's (v, ω): the base stays parked
+    at its harvest stop while the torso and arms work, as a field robot's does. ``[]`` gives the
+    paper's whole-body motion, where the base joins every task whenever an arm or torso limit
+    binds; its drift then accumulates from bunch to bunch (measured in random rows: 0.3 m back
+    and 0.7-1.7 rad of turn after two bunches, the next bunch at the edge of the arms'
+    reach, 48-115 s guided phases, a bunch out of the head's pan range).
     """
 
     period: float = 0.02
@@ -554,6 +562,7 @@ class HarvestConfig:
     wrist_camera_T: list[float] = field(default_factory=lambda: [0.075, 0.0, -0.21])
     view_reach: float = 1.1
     view_height: list[float] = field(default_factory=lambda: [0.9, 1.75])
+    held: list[str] = field(default_factory=lambda: ["base_v", "base_omega"])
     #: Time for the head to turn to the row before the first head-camera detection [s].
     head_settle_time: float = 1.5
     perception_timeout: float = 3.0
@@ -602,6 +611,7 @@ class HarvestConfig:
         lo_hi = self.view_height
         if len(lo_hi) != 2 or not lo_hi[0] < lo_hi[1]:
             raise ValueError(f"view_height: expected [low, high] above the base in m, got {lo_hi}")
+        _check_held(self.held)
 
 
 @dataclass
@@ -859,6 +869,15 @@ def check_camera(name: str) -> None:
         raise ValueError(f"camera: expected one of {CAMERAS}, got {name!r}")
 
 
+def _check_held(names) -> None:
+    for name in names:
+        if name not in COMMANDED_VELOCITIES:
+            raise ValueError(
+                f"held: unknown commanded velocity {name!r}, expected one of "
+                f"{', '.join(COMMANDED_VELOCITIES)}"
+            )
+
+
 @dataclass
 class LabConfig:
     """The laboratory experiments of Section 6.1 (``experiment: lab``): ``kind`` is ``safety``
@@ -885,12 +904,7 @@ class LabConfig:
         for side in self.guided:
             if side not in ("left", "right"):
                 raise ValueError(f"guided: unknown arm {side!r}, expected left or right")
-        for name in self.held:
-            if name not in COMMANDED_VELOCITIES:
-                raise ValueError(
-                    f"held: unknown commanded velocity {name!r}, expected one of "
-                    f"{', '.join(COMMANDED_VELOCITIES)}"
-                )
+        _check_held(self.held)
 
 
 @dataclass

@@ -231,3 +231,18 @@ def test_the_fsm_approaches_from_the_models_torso_axis():
     plant = RobotKinematics(robot).plant
     p_B = diagram.torso_axis_in_base(plant, plant.GetModelInstanceByName("canopies_robot"))
     np.testing.assert_array_equal(p_B[:2], [-0.25, 0.0])
+
+
+def _base_speed_limits(scenario) -> np.ndarray:
+    ctrl = diagram.build_harvest_diagram(scenario).systems["hqp_controller"]
+    limits = ctrl.hierarchy.task("joint_limits")
+    return np.r_[limits.v_lo[:2], limits.v_hi[:2]]
+
+
+def test_the_base_is_parked_while_harvesting_unless_the_scenario_frees_it():
+    scripted = ["perception=scripted"]
+    assert not np.any(_base_speed_limits(load_scenario(HARVEST, scripted)))
+    free = load_scenario(HARVEST, [*scripted, "harvest.held=[]"])
+    np.testing.assert_array_equal(_base_speed_limits(free), [-0.5, -0.5, 0.5, 0.5])
+    with pytest.raises(ConfigError, match=r"harvest.held: unknown commanded velocity 'base_w'"):
+        load_scenario(HARVEST, ["harvest.held=[base_w]"])

@@ -152,6 +152,11 @@ class HQPControllerSystem(LeafSystem):
         self.DeclareStateOutputPort("solver_status", self._status)
         self.DeclareStateOutputPort("events", self._events)
 
+    @property
+    def hierarchy(self):
+        """The tasks by level this controller solves (``hqp.hierarchy.Hierarchy``)."""
+        return self._hierarchy
+
     def _inputs(self, context) -> TaskInputs:
         refs, wrenches = {}, {}
         for s in SIDES:

@@ -1,5 +1,6 @@
 """Every scenario runs, and the harvest experiments of Section 6.2 hold their claims."""
 
+import numpy as np
 import pytest
 
 from canopies_drake.config import CONFIGS_DIR
@@ -92,3 +93,5 @@ def test_a_random_row_is_harvested_bunch_by_bunch(seed):
     assert verdict["pass"], (verdict, run.summary["min_cbf_margin_m"])
     assert verdict["bunches_in_box"] == 3
     assert sum(e["kind"] == "release" for e in run.events) == 3
+    base = run.arrays["joint_position_measured"][:, :3]  # parked (harvest.held): x, y, yaw
+    assert np.ptp(base, axis=0).max() < 1e-3, np.ptp(base, axis=0)

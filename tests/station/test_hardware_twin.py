@@ -476,8 +476,14 @@ class BridgeProcess:
 
 
 def require_real_time(rate: float) -> None:
+    """Skips a real-time comparison the machine could not run: this process fell behind real
+    time, or other work kept every core busy (then the bridge, another process, can fall behind
+    while this one keeps up)."""
     if rate < 0.95:
         pytest.skip(f"the machine is too loaded to run the bridge in real time (rate {rate:.2f})")
+    load = os.getloadavg()[0]
+    if load > (os.cpu_count() or 1):
+        pytest.skip(f"the machine is too loaded to run the bridge in real time (load {load:.1f})")
 
 
 def run_controller(bridge, lcm, duration, *, kill_at=None):
