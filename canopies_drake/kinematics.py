@@ -4,7 +4,11 @@
 measured joint positions into a :class:`KinematicState`: plain numpy poses and Jacobians that
 the tasks in :mod:`canopies_drake.hqp.tasks` consume without knowing Drake.
 
-Every Jacobian has 18 columns, the commanded velocities of
+The head's pan and tilt are not commanded by the controller, but they move the head's points:
+``KinematicState.J_head`` (n, 3, 2) maps the head rates to each point's velocity, so a task can
+account for the head's own motion (:class:`canopies_drake.hqp.tasks.SelfCollisions`).
+
+Every other Jacobian has 18 columns, the commanded velocities of
 :mod:`canopies_drake.joint_order`: the unicycle base enters through (ẋ, ẏ, θ̇) = B(θ) (v, ω),
 B(θ) = [[cos θ, 0], [sin θ, 0], [0, 1]], so a base row acts on (v, ω) directly. Spatial
 Jacobians are ordered [linear; angular] (the paper's v = [ṗ; ω]), not Drake's [ω; v].
@@ -84,6 +88,8 @@ class KinematicState:
     p_W: np.ndarray  # (n, 3)
     J_W: np.ndarray  # (n, 3, 18)
     frames: dict[str, FrameState]
+    #: (n, 3, 2): each point's velocity per head pan and tilt rate [m/rad]; None: not computed.
+    J_head: np.ndarray | None = None
 
     def point(self, name: str) -> PointState:
         i = self.point_names.index(name)
@@ -118,7 +124,10 @@ class RobotKinematics:
         self._point_names = tuple(p.name for p in robot.safety.points)
         # Joints with a pose-dependent axis: yaw (its axis is W's z, but it sits on the base),
         # torso and arms. The heading "joint" needs only the yaw.
-        joints = [plant.GetJointByName(n, self._instance) for n in MEASURED_JOINTS[2:]]
+        # The head's pan and tilt last: columns 18 and 19 of the kernel's Jacobians (J_head).
+        joints = [
+            plant.GetJointByName(n, self._instance) for n in MEASURED_JOINTS[2:] + HEAD_JOINTS
+        ]
         target_bodies = [f.body() for f in frames_] + [f.body() for f, _ in points]
         # Joint child bodies first, so their poses are a leading slice of the pose stack.
         bodies = {b.index(): b for b in [j.child_body() for j in joints] + target_bodies}
@@ -162,14 +171,14 @@ class RobotKinematics:
         return self._point_names
 
     def compute(self, q: np.ndarray, head: np.ndarray | None = None) -> KinematicState:
-        """The state at measured positions ``q`` (19) and head pan/tilt ``head`` (rad)."""
+        """The state at measured positions ``q`` (19) and head pan/tilt ``head`` (rad; None:
+        both 0)."""
         q_robot = self._q_robot
         q_robot[self._iq] = q
-        if head is not None:
-            q_robot[self._ih] = head
+        q_robot[self._ih] = 0.0 if head is None else head
         X = self._tree.poses(q_robot)
         nf, n = len(self._frame_names), len(self._target_slots)
-        targets, J6 = np.empty((n, 3)), np.empty((n, 6, 18))
+        targets, J6 = np.empty((n, 3)), np.empty((n, 6, 1 + self._num_joint_bodies))
         _screw_jacobians(
             X,
             self._num_joint_bodies,
@@ -187,9 +196,15 @@ class RobotKinematics:
         if nf:
             R_frames = X[self._target_slots[:nf], :3, :3] @ self._frame_rotations
             for k, name in enumerate(self._frame_names):
-                frames[name] = FrameState(R_frames[k], targets[k], J6[k])
+                frames[name] = FrameState(R_frames[k], targets[k], J6[k, :, :18].copy())
+        points = J6[nf:, :3]
         return KinematicState(
-            np.array(q, float), self._point_names, targets[nf:], J6[nf:, :3], frames
+            np.array(q, float),
+            self._point_names,
+            targets[nf:],
+            np.ascontiguousarray(points[:, :, :18]),
+            frames,
+            np.ascontiguousarray(points[:, :, 18:]),
         )
 
 
@@ -298,15 +313,18 @@ def _mul4(A, B):
 def _screw_jacobians(
     X, n_joints, axes_C, points_C, yaw, slots, offsets, moved, prismatic, targets, J
 ):
-    """Fills ``targets`` (n, 3) and ``J`` (n, 6, 18) from the body poses ``X`` (b, 4, 4).
+    """Fills ``targets`` (n, 3) and ``J`` (n, 6, 1 + n_joints) from the body poses ``X``
+    (b, 4, 4).
 
-    Command joint 0 is the heading (prismatic along (cos yaw, sin yaw, 0)); joints 1..17 sit on
-    the first ``n_joints`` bodies, with axis ``axes_C`` and a point ``points_C`` in that body.
+    Column 0 is the heading (prismatic along (cos yaw, sin yaw, 0)); joints 1..n_joints (the
+    17 other commanded ones, then the head's) sit on the first ``n_joints`` bodies, with axis
+    ``axes_C`` and a point ``points_C`` in that body.
     Column j of target t: [a_j × (p_t − o_j); a_j] (revolute) or [a_j; 0] (prismatic), zero
     where joint j does not move the target's body.
     """
-    axes = np.zeros((18, 3))
-    origins = np.zeros((18, 3))
+    columns = 1 + n_joints
+    axes = np.zeros((columns, 3))
+    origins = np.zeros((columns, 3))
     axes[0, 0], axes[0, 1] = math.cos(yaw), math.sin(yaw)
     for j in range(n_joints):
         for r in range(3):
@@ -322,7 +340,7 @@ def _screw_jacobians(
             for c in range(3):
                 v += X[b, r, c] * offsets[t, c]
             targets[t, r] = v
-        for j in range(18):
+        for j in range(columns):
             if not moved[t, j]:
                 for r in range(6):
                     J[t, r, j] = 0.0

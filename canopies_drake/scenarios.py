@@ -575,6 +575,9 @@ class HarvestConfig:
     #: Help requests for one bunch before it is skipped (each guided phase lasts at most
     #: ``guided_timeout``).
     help_attempts: int = 2
+    #: Head-camera detections that find no bunch left before the row counts as done: a
+    #: detector misses a bunch now and then (``perception_model.miss_probability``).
+    detect_attempts: int = 3
     box_pre_release_B: list[float] = field(default_factory=lambda: [0.30, 0.0, 0.98])
     box_release_B: list[float] = field(default_factory=lambda: [0.30, 0.0, 0.82])
     #: Head [pan, tilt] (rad) while harvesting; empty: aim the head camera at the bunches.
@@ -589,6 +592,10 @@ class HarvestConfig:
         if not 1 <= self.help_attempts <= 100:
             raise ValueError(
                 f"help_attempts: expected 1..100 requests per bunch, got {self.help_attempts}"
+            )
+        if not 1 <= self.detect_attempts <= 100:
+            raise ValueError(
+                f"detect_attempts: expected 1..100 detections, got {self.detect_attempts}"
             )
         if len(self.head_position) not in (0, 2):
             raise ValueError("head_position: expected [] or [pan, tilt] in rad")

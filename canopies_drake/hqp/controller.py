@@ -74,8 +74,9 @@ class TickResult:
 
 class HQPController:
     """Checks + kinematics + hierarchy + cascade, with what one tick needs from the previous:
-    ``previous_qdot`` and the fault monitor's ``monitor_state`` (a Drake system keeps both in
-    its context and sets them before each tick)."""
+    ``previous_qdot``, ``previous_head`` (the head's measured pan/tilt, for its rate; None: no
+    sample yet) and the fault monitor's ``monitor_state`` (a Drake system keeps them in its
+    context and sets them before each tick)."""
 
     def __init__(
         self,
@@ -97,6 +98,7 @@ class HQPController:
         )
         self.period = period
         self.previous_qdot = np.zeros(NUM_COMMANDED)
+        self.previous_head: np.ndarray | None = None
         self.monitor_state = MonitorState()
         self._ticks = 0
         self._admittances = [
@@ -123,6 +125,7 @@ class HQPController:
     def reset(self, qdot: np.ndarray | None = None) -> None:
         """Forgets the previous command (rest, or ``qdot``) and every fault."""
         self.previous_qdot = np.zeros(NUM_COMMANDED) if qdot is None else np.array(qdot)
+        self.previous_head = None
         self.monitor_state = MonitorState()
 
     def _check_inputs(self, q, head, inputs: TaskInputs, mode, stale: bool) -> dict[str, str]:
@@ -195,6 +198,7 @@ class HQPController:
                 self.hierarchy.set_guided(side, m == 1.0)
         t1 = t2 = time.perf_counter()
         inputs.previous_qdot = self.previous_qdot
+        inputs.head_rate = self._head_rate(head, non_finite)
         solution = h = None
         if not faults and not self.monitor_state.stopped:
             solution, h, t2 = self._solve(state, inputs, faults)
@@ -215,6 +219,16 @@ class HQPController:
         self.previous_qdot = qdot
         times = {"kinematics": t1 - t0, "rows": t2 - t1, "cascade": t3 - t2, "total": t3 - t0}
         return TickResult(qdot, solution, state, times, status, h, events)
+
+    def _head_rate(self, head, non_finite: str) -> np.ndarray | None:
+        """The head's pan/tilt rate [rad/s] by backward difference over one period (None
+        without two finite samples); keeps this tick's sample."""
+        if head is None or "head_position" in non_finite:
+            self.previous_head = None
+            return None
+        head = np.array(head, float)
+        previous, self.previous_head = self.previous_head, head
+        return None if previous is None else (head - previous) / self.period
 
     def _solve(self, state: KinematicState, inputs: TaskInputs, faults: dict[str, str]):
         """The cascade on this tick's rows: (solution or None, CBF values, time after the rows).

@@ -50,7 +50,8 @@ class TaskInputs:
     ``ee_velocity_previous`` is v(t − T) per side, [v; ω] in W (the previous tick's commanded
     end-effector velocity); ``posture`` and ``posture_rate`` are q_d and q̇_d of the 16 torso
     and arm joints; ``previous_qdot`` is the previous tick's 18 commands (the rate limit of
-    :class:`~canopies_drake.hqp.limits.JointLimits`; None: from rest).
+    :class:`~canopies_drake.hqp.limits.JointLimits`; None: from rest); ``head_rate`` is the
+    head's measured pan and tilt rate [rad/s] (the self-collision rows' moving head; None: still).
     """
 
     references: dict[str, EndEffectorReference] = field(default_factory=dict)
@@ -59,6 +60,7 @@ class TaskInputs:
     posture: np.ndarray | None = None
     posture_rate: np.ndarray | None = None
     previous_qdot: np.ndarray | None = None
+    head_rate: np.ndarray | None = None
 
 
 class Task:

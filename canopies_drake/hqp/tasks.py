@@ -104,7 +104,9 @@ def orientation_error(q_desired, R_actual) -> np.ndarray:
     return np.array(e[1:]) if e[0] >= 0 else -np.array(e[1:])
 
 
-def _barrier_bound(gain: float, h: np.ndarray, lag: float, A: np.ndarray, inputs) -> np.ndarray:
+def _barrier_bound(
+    gain: float, h: np.ndarray, lag: float, A: np.ndarray, inputs, drift=None
+) -> np.ndarray:
     """The CBF rows' lower bound ``−φ h``, with h where the servos will have taken it.
 
     The servos lag their command by about ``lag`` (they track an integrated velocity through a
@@ -112,11 +114,16 @@ def _barrier_bound(gain: float, h: np.ndarray, lag: float, A: np.ndarray, inputs
     ``lag A q̇_prev``: approaching a threshold, the robot overshoots it by about that much. The
     bound uses ``h + lag A q̇_prev`` instead, which brakes that much earlier; the reported h
     stays the measured one. ``lag`` = 0 (or no previous command) gives Eq. (6) as written.
+
+    ``drift`` is ḣ from motion the controller does not command (the head's pan and tilt): the
+    CBF condition on the total rate, A q̇ + drift >= −φ h, bounds A q̇ by −φ h − drift, with
+    the drift in the lag-ahead h too.
     """
     previous = inputs.previous_qdot
-    if lag == 0.0 or previous is None:
-        return -gain * h
-    return -gain * (h + lag * (A @ previous))
+    ahead = h if lag == 0.0 or previous is None else h + lag * (A @ previous)
+    if drift is None:
+        return -gain * ahead
+    return -gain * (ahead + lag * drift) - drift
 
 
 class VirtualWalls(Task):
@@ -187,7 +194,13 @@ class SelfCollisions(Task):
     surface. ``obstacles`` are :class:`~canopies_drake.scenarios.ObstacleConfig`; ``pairs`` is
     a list of (obstacle name, point names, minimum distance). All rows are computed at once: a
     point obstacle is a segment whose ends coincide. ``lag`` [s] enforces the rows ahead of the
-    servos' lag (:func:`_barrier_bound`)."""
+    servos' lag (:func:`_barrier_bound`).
+
+    The head moves on its own (the FSM aims it, and keeps its gaze on the row as the torso
+    turns): with ``inputs.head_rate`` the rows' bound includes the rate at which the head's
+    motion changes each distance, n·(J_head,i − (1 − t) J_head,a − t J_head,b) η̇, so an arm
+    gives way to an approaching head instead of letting it close in by (its speed)/φ. Measured
+    in field runs before: self-collision margins of −1 to −1.5 mm, head to wrist, in 2 of 3."""
 
     name = "self_collisions"
     has_barrier = True
@@ -228,6 +241,11 @@ class SelfCollisions(Task):
         m = len(self._i)
         A, dist = np.empty((m, J.shape[2])), np.empty(m)
         _segment_distance_rows(P, J, self._i, self._a, self._b, A, dist)
+        drift = None
+        if inputs.head_rate is not None and state.J_head is not None:
+            B = np.empty((m, 2))
+            _segment_distance_rows(P, state.J_head, self._i, self._a, self._b, B, np.empty(m))
+            drift = B @ inputs.head_rate
         if self._boxes:
             A, dist = [A], [dist]
             for frame, half, idx, _ in self._boxes:  # closest point of the box surface
@@ -242,8 +260,11 @@ class SelfCollisions(Task):
                 A.append((nb[:, None, :] @ (J[idx] - Jc))[:, 0])
                 dist.append(norm)
             A, dist = np.vstack(A), np.concatenate(dist)
+            if drift is not None:  # a box is fixed in a robot frame: no head drift
+                drift = np.concatenate([drift, np.zeros(len(dist) - m)])
         h = dist - self._mins
-        return Rows(A, _barrier_bound(self.gain, h, self.lag, A, inputs), self._inf, h, self._mins)
+        lower = _barrier_bound(self.gain, h, self.lag, A, inputs, drift)
+        return Rows(A, lower, self._inf, h, self._mins)
 
 
 @numba.njit(cache=True)

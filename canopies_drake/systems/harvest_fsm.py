@@ -30,7 +30,9 @@ perception request that gets no answer or a motion that does not finish abandons
 (event ``*_timeout`` with ``bunch_skipped``, bunch marked failed) and sends the arm home; a
 guided phase that lasts ``guided_timeout`` (whether or not the operator ever touched the tool)
 asks for help again, up to ``help_attempts`` requests for the bunch, and then skips it the same
-way (``guided_timeout``); with no bunch left to try the machine ends in ``done``.
+way (``guided_timeout``); once ``detect_attempts`` head detections in a row (a detector misses
+a bunch now and then; events ``look_again``) have found no bunch left to try, the machine ends
+in ``done``.
 
 Grasp geometry: the tool approaches the peduncle horizontally, along the horizontal direction
 from the torso axis to the bunch, fingers opening along the row (TCP x horizontal), so they
@@ -38,9 +40,14 @@ close around the hanging peduncle; the pre-grasp pose backs off ``pre_grasp_dist
 that approach. The bunch is carried in the same orientation, so it keeps hanging.
 
 Gaze: ``head_position`` is [pan, tilt] at the robot's first update; the head sits on the torso,
-so as the base or torso turns (the whole-body controller may counter-rotate them, e.g. to
-carry a bunch to the box) the pan command turns the other way and the head camera keeps its
-heading in W, looking at the row it was aimed at: pan = pan_0 − (yaw_base + yaw_torso − yaw_0).
+so while the head camera detects (DETECT_HEAD), the pan command turns against the base and
+torso and the camera keeps its heading in W, looking at the row it was aimed at:
+pan = pan_0 − (yaw_base + yaw_torso − yaw_0). In every other phase the head holds the pan it
+had when the detection ended and turns with the torso. A head that counter-rotated while the
+arms work would be an obstacle that moves against the controller's own torso command: the
+self-collision rows take the head as turning with the torso yaw, so with the gaze held the
+controller turned the torso to clear a wrist from the head while the head turned back into it
+(head-to-wrist margins of −1 to −1.5 mm in field runs).
 
 .. code-block:: yaml
 
@@ -157,6 +164,8 @@ class _State(SharedWhenCopied):
     finished: tuple = ()  # bunches harvested or given up
     events: tuple = ()
     gaze_yaw: float | None = None  # base + torso yaw at the first update [rad] (Gaze)
+    head_hold: tuple | None = None  # the head command outside DETECT_HEAD (Gaze); None: gaze
+    empty_looks: int = 0  # head detections in a row that found no bunch left
     #: The reachable wrist viewpoints of the current bunch not yet tried: (index in
     #: config.views, TCP pose (p, quat)); the first is the one being tried.
     views: tuple = ()
@@ -423,19 +432,27 @@ class HarvestFSM(LeafSystem):
         q = self._q.Eval(context)
         return float(q[2] + q[3])
 
-    def _calc_head(self, context, output):
-        gaze = self._get(context).gaze_yaw
+    def _gaze(self, context, s: _State) -> np.ndarray:
+        """The head command that keeps the camera's heading in W (module docstring)."""
         head = self._head.copy()
-        if gaze is not None:
-            head[0] -= self._heading(context) - gaze
-        output.SetFromVector(head)
+        if s.gaze_yaw is not None:
+            head[0] -= self._heading(context) - s.gaze_yaw
+        return head
+
+    def _calc_head(self, context, output):
+        s = self._get(context)
+        hold = s.head_hold is not None and s.phase != Phase.DETECT_HEAD
+        output.SetFromVector(np.array(s.head_hold) if hold else self._gaze(context, s))
 
     def _update(self, context, state):
         s = self._get(context)
         t = context.get_time()
         if s.gaze_yaw is None:
             s = dataclasses.replace(s, gaze_yaw=self._heading(context))
+        phase = s.phase
         s = self._step(context, s, t)
+        if phase == Phase.DETECT_HEAD and s.phase != Phase.DETECT_HEAD:
+            s = dataclasses.replace(s, head_hold=tuple(self._gaze(context, s)))
         state.get_mutable_abstract_state(self._slot).set_value(s)
 
     def _step(self, context, s: _State, t: float) -> _State:
@@ -556,7 +573,12 @@ class HarvestFSM(LeafSystem):
     def _choose_bunch(self, context, s: _State, t: float, detections) -> _State:
         todo = [d for d in detections if d.bunch not in s.finished]
         if not todo:
-            return self._enter(s, t, Phase.DONE, "no_bunch_left")
+            looks = s.empty_looks + 1
+            if looks < self._config.detect_attempts:  # a detector misses now and then
+                s = dataclasses.replace(self._request_perception(s), empty_looks=looks)
+                return self._enter(s, t, Phase.DETECT_HEAD, "look_again", detail={"look": looks})
+            return self._enter(s, t, Phase.DONE, "no_bunch_left", detail={"looks": looks})
+        s = dataclasses.replace(s, empty_looks=0)
         X_WB = self._base(context)
         torso_W = X_WB @ self._torso_B
         d = min(todo, key=lambda d: np.linalg.norm(d.p_W_bunch[:2] - torso_W[:2]))

@@ -138,6 +138,8 @@ class HQPControllerSystem(LeafSystem):
         self._violations = self.DeclareDiscreteState(n_levels)
         self._status = self.DeclareDiscreteState(3)
         self._monitor = self.DeclareAbstractState(AbstractValue.Make(MonitorState()))
+        # The head's previous measured pan/tilt (rad) and whether it is set (its rate).
+        self._head_previous = self.DeclareDiscreteState(3)
         self._events = self.DeclareAbstractState(AbstractValue.Make(()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(controller.period, 0.0, self._tick)
         self.DeclareStateOutputPort("joint_velocity_command", self._command)
@@ -179,6 +181,8 @@ class HQPControllerSystem(LeafSystem):
         core = self._core
         core.previous_qdot = context.get_discrete_state(self._command).value()
         core.monitor_state = context.get_abstract_state(self._monitor).get_value()
+        head = context.get_discrete_state(self._head_previous).value()
+        core.previous_head = head[:2].copy() if head[2] > 0.5 else None
         stale = self._stale.HasValue(context) and not self._stale.Eval(context)[0] <= 0.5
         result = core.tick(
             self._q.Eval(context),
@@ -200,6 +204,10 @@ class HQPControllerSystem(LeafSystem):
             [int(result.status), result.times_s["cascade"], result.times_s["total"]]
         )
         state.get_mutable_abstract_state(self._monitor).set_value(core.monitor_state)
+        head = core.previous_head
+        discrete.get_mutable_vector(self._head_previous).SetFromVector(
+            [0.0, 0.0, 0.0] if head is None else [head[0], head[1], 1.0]
+        )
         if result.events:
             events = context.get_abstract_state(self._events).get_value()
             state.get_mutable_abstract_state(self._events).set_value(events + tuple(result.events))

@@ -64,6 +64,32 @@ def test_kinematics_jacobians_match_finite_differences(robot, kin):
             np.testing.assert_allclose(omega, F.J_W[3:] @ u, atol=1e-5)
 
 
+def test_head_jacobians_match_finite_differences(robot, kin):
+    """J_head maps the head's pan/tilt rates to the points' velocities; only head points move."""
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        q, head, rate = random_q(robot, rng), rng.uniform(-0.5, 0.5, 2), rng.normal(size=2)
+        s0, s1 = kin.compute(q, head), kin.compute(q, head + DT * rate)
+        np.testing.assert_allclose((s1.p_W - s0.p_W) / DT, s0.J_head @ rate, atol=1e-5)
+        moved = [n for n, J in zip(kin.point_names, s0.J_head, strict=True) if np.any(J)]
+        assert moved and all(n.startswith("head") for n in moved), moved
+
+
+def test_self_collision_rows_account_for_the_heads_own_motion(robot, kin):
+    """With the head's rate, the bound is on the total rate: A q̇ >= −φ h − ḣ_head, ḣ_head the
+    finite-difference rate of h as the head alone moves (lag 0 here)."""
+    task = hierarchy(robot, kin).task("self_collisions")
+    task.lag = 0.0
+    rng = np.random.default_rng(5)
+    q, head, rate = random_q(robot, rng), np.array([0.2, 0.3]), np.array([0.8, -0.5])
+    s0 = kin.compute(q, head)
+    still = task.rows(s0, TaskInputs())
+    moving = task.rows(s0, TaskInputs(head_rate=rate))
+    h_rate = (task.rows(kin.compute(q, head + DT * rate), TaskInputs()).h - still.h) / DT
+    assert np.abs(h_rate).max() > 0.01  # the head pairs do move
+    np.testing.assert_allclose(moving.lower, still.lower - h_rate, atol=1e-5)
+
+
 def _drake_context(kin, q):
     """A context of the kinematics' own plant at measured positions q (19)."""
     from canopies_drake.joint_order import MEASURED_JOINTS

@@ -123,13 +123,26 @@ def test_autonomous_branch_harvests_a_visible_bunch():
         "open_gripper",
         "home",
         "detect_head",
+        "detect_head",  # no bunch left: it looks twice more (detect_attempts = 3)
+        "detect_head",
         "done",
     ]
+    assert events[-3:] == [("look_again", "detect_head")] * 2 + [("no_bunch_left", "done")]
     assert ("grasp", "cut") in events and ("cut", "pre_release") in events
     assert ("release", "home") in events and ("no_bunch_left", "done") in events
     # The grasp goal is the detected peduncle, approached horizontally from the torso.
     pre = [e for e in rig.out("events") if e.phase == "pre_grasp"][0]
     np.testing.assert_allclose(dict(pre.detail)["peduncle"], G)
+
+
+def test_a_row_that_looks_empty_ends_only_after_three_looks():
+    # A detector that sees nothing: the row ends after exactly detect_attempts looks, each an
+    # event (a rendered detector's misses, perception_model.miss_probability, are per look).
+    rig = Rig({"head": {}})
+    assert rig.run(20.0, until=Phase.DONE)
+    kinds = rig.kinds()
+    assert [k for k, _ in kinds].count("look_again") == 2 and kinds[-1][0] == "no_bunch_left"
+    assert "pre_grasp" not in phases(kinds)
 
 
 def test_autonomous_branch_commands_the_tools_and_the_arm_in_order():
