@@ -125,6 +125,7 @@ def _add_logging(builder, scenario, S, ctrl, ee, trajectory, filters, operator, 
     logs = {
         "joint_position_measured": S.GetOutputPort("joint_position_measured"),
         "joint_velocity_measured": S.GetOutputPort("joint_velocity_measured"),
+        "head_position_measured": S.GetOutputPort("head_position_measured"),
         "joint_velocity_command": ctrl.GetOutputPort("joint_velocity_command"),
         "cbf_values": ctrl.GetOutputPort("cbf_values"),
         "level_violations": ctrl.GetOutputPort("level_violations"),

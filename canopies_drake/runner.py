@@ -36,7 +36,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
 
 from canopies_drake.config import CONFIGS_DIR, to_yaml
-from canopies_drake.joint_order import COMMANDED_VELOCITIES, MEASURED_JOINTS, SIDES
+from canopies_drake.joint_order import COMMANDED_VELOCITIES, HEAD_JOINTS, MEASURED_JOINTS, SIDES
 from canopies_drake.run_folder import RunFolder
 from canopies_drake.scenarios import Scenario, resolve
 from canopies_drake.station.sim_station import Station, home_positions, make_simulated_station
@@ -46,6 +46,7 @@ COLUMN_NAMES = {
     "joint_position_measured": list(MEASURED_JOINTS),
     "joint_velocity_measured": list(MEASURED_JOINTS),
     "joint_velocity_command": list(COMMANDED_VELOCITIES),
+    "head_position_measured": list(HEAD_JOINTS),
     **{f"wrench_S_{s}": ["fx", "fy", "fz", "tx", "ty", "tz"] for s in SIDES},
     **{f"wrench_W_external_{s}": ["fx", "fy", "fz", "tx", "ty", "tz"] for s in SIDES},
     **{f"pose_measured_{s}": ["x", "y", "z", "qw", "qx", "qy", "qz"] for s in SIDES},

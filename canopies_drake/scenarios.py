@@ -268,7 +268,9 @@ class ControllerConfig:
     ``acceleration_time`` (not in the paper) [s]: every command's rate limit is its velocity
     limit over this time (:class:`canopies_drake.hqp.limits.JointLimits`, which bounds each
     joint's speed toward its limits to what it can shed at that rate). ``tracking_lag`` (not in
-    the paper) [s]: the servos' lag, ahead of which every CBF is enforced.
+    the paper) [s]: the servos' lag, ahead of which every CBF is enforced; ``cbf_margin`` (not
+    in the paper) [m]: how far inside their thresholds the distance CBFs are enforced, for the
+    servos' tracking error (:func:`canopies_drake.hqp.tasks._barrier_bound`).
     ``guided_max_tool_speed`` (not in the paper) [m/s]: a hand-guided tool's speed cap, ISO
     10218-1's 0.25 m/s (:class:`canopies_drake.hqp.limits.ToolSpeedLimit`). ``faults``: the
     fault detection and protective stop.
@@ -290,6 +292,7 @@ class ControllerConfig:
     singularity_threshold: float = 0.02
     acceleration_time: float = 0.2
     tracking_lag: float = 0.03
+    cbf_margin: float = 0.0015
     guided_max_tool_speed: float = 0.25
     faults: FaultMonitorConfig = field(default_factory=FaultMonitorConfig)
 
@@ -300,6 +303,8 @@ class ControllerConfig:
                 raise ValueError(f"{key}: expected a positive finite number, got {value}")
         if not (math.isfinite(self.tracking_lag) and self.tracking_lag >= 0):
             raise ValueError(f"tracking_lag: expected a time >= 0 in s, got {self.tracking_lag}")
+        if not (math.isfinite(self.cbf_margin) and 0 <= self.cbf_margin <= 0.05):
+            raise ValueError(f"cbf_margin: expected 0..0.05 m, got {self.cbf_margin}")
         if not self.singularity_damping >= 0:
             raise ValueError(
                 "singularity_damping: expected λ >= 0 [m/s per rad/s], "

@@ -30,6 +30,9 @@ base_heading_gain: 0.5
 acceleration_time: 0.2
 # Not in the paper: the servos' tracking lag [s]; every CBF is enforced that far ahead.
 tracking_lag: 0.03
+# Not in the paper: the distance CBFs are enforced this far [m] inside their thresholds, for
+# the servos' tracking error (field runs: 1-1.3 mm below a threshold without it).
+cbf_margin: 0.0015
 # Not in the paper: a hand-guided tool's speed cap [m/s], ISO 10218-1's reduced speed for hand
 # guiding, at the safety level (canopies_drake/hqp/limits.py).
 guided_max_tool_speed: 0.25

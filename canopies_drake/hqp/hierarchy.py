@@ -231,6 +231,7 @@ def build_hierarchy(
                         controller.virtual_wall_min_distance,
                         controller.virtual_wall_gain,
                         controller.tracking_lag,
+                        controller.cbf_margin,
                     )
                 )
             elif spec.task == "self_collisions":
@@ -244,6 +245,7 @@ def build_hierarchy(
                         point_names,
                         controller.self_collision_gain,
                         controller.tracking_lag,
+                        controller.cbf_margin,
                     )
                 )
             elif spec.task in ("admittance", "hand_guiding"):

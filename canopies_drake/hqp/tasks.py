@@ -118,6 +118,12 @@ def _barrier_bound(
     ``drift`` is ḣ from motion the controller does not command (the head's pan and tilt): the
     CBF condition on the total rate, A q̇ + drift >= −φ h, bounds A q̇ by −φ h − drift, with
     the drift in the lag-ahead h too.
+
+    The distance tasks pass ``h − margin`` (``controller.cbf_margin``): the servos do not follow
+    a command exactly (they catch up on the integral of past commands), and along a distance
+    row their measured rate ran up to ~5 mm/s below the commanded one while a CBF was active in
+    field runs, which took h 1-1.3 mm below its threshold; enforcing the rows that much inside
+    the threshold keeps the real distance outside it. The reported h is the true one.
     """
     previous = inputs.previous_qdot
     ahead = h if lag == 0.0 or previous is None else h + lag * (A @ previous)
@@ -130,13 +136,22 @@ class VirtualWalls(Task):
     """Virtual walls (Eqs. 16–18): each listed point stays ``min_distance`` on the normal side
     of a plane fixed in a robot frame (e.g. over the base), so the base's own motion does not
     count. ``walls`` is a list of (frame name, three plane points in that frame, point names);
-    ``lag`` [s] enforces the rows ahead of the servos' lag (:func:`_barrier_bound`)."""
+    ``lag`` [s] enforces the rows ahead of the servos' lag, ``margin`` [m] that much inside
+    the threshold (:func:`_barrier_bound`)."""
 
     name = "virtual_walls"
     has_barrier = True
 
-    def __init__(self, walls, point_names, min_distance: float, gain: float, lag: float = 0.0):
-        self.gain, self.min_distance, self.lag = gain, min_distance, lag
+    def __init__(
+        self,
+        walls,
+        point_names,
+        min_distance: float,
+        gain: float,
+        lag: float = 0.0,
+        margin: float = 0.0,
+    ):
+        self.gain, self.min_distance, self.lag, self.margin = gain, min_distance, lag, margin
         self._walls = []
         for frame, plane, names in walls:
             p1, p2, p3 = (np.asarray(p, float) for p in plane)
@@ -162,7 +177,8 @@ class VirtualWalls(Task):
             sigma.append(d)
         A = A[0] if len(A) == 1 else np.vstack(A)
         h = (sigma[0] if len(sigma) == 1 else np.concatenate(sigma)) - self.min_distance
-        return Rows(A, _barrier_bound(self.gain, h, self.lag, A, inputs), self._inf, h, self._mins)
+        lower = _barrier_bound(self.gain, h - self.margin, self.lag, A, inputs)
+        return Rows(A, lower, self._inf, h, self._mins)
 
 
 @numba.njit(cache=True)
@@ -194,7 +210,7 @@ class SelfCollisions(Task):
     surface. ``obstacles`` are :class:`~canopies_drake.scenarios.ObstacleConfig`; ``pairs`` is
     a list of (obstacle name, point names, minimum distance). All rows are computed at once: a
     point obstacle is a segment whose ends coincide. ``lag`` [s] enforces the rows ahead of the
-    servos' lag (:func:`_barrier_bound`).
+    servos' lag, ``margin`` [m] that much inside the threshold (:func:`_barrier_bound`).
 
     The head moves on its own (the FSM aims it, and keeps its gaze on the row as the torso
     turns): with ``inputs.head_rate`` the rows' bound includes the rate at which the head's
@@ -205,8 +221,10 @@ class SelfCollisions(Task):
     name = "self_collisions"
     has_barrier = True
 
-    def __init__(self, obstacles, pairs, point_names, gain: float, lag: float = 0.0):
-        self.gain, self.lag = gain, lag
+    def __init__(
+        self, obstacles, pairs, point_names, gain: float, lag: float = 0.0, margin: float = 0.0
+    ):
+        self.gain, self.lag, self.margin = gain, lag, margin
         by_name = {o.name: o for o in obstacles}
         seg_rows, box_rows = [], {}
         for name, names, d_min in pairs:
@@ -263,7 +281,7 @@ class SelfCollisions(Task):
             if drift is not None:  # a box is fixed in a robot frame: no head drift
                 drift = np.concatenate([drift, np.zeros(len(dist) - m)])
         h = dist - self._mins
-        lower = _barrier_bound(self.gain, h, self.lag, A, inputs, drift)
+        lower = _barrier_bound(self.gain, h - self.margin, self.lag, A, inputs, drift)
         return Rows(A, lower, self._inf, h, self._mins)
 
 

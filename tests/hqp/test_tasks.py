@@ -152,7 +152,9 @@ def test_cbf_rows_are_the_rate_of_h(robot, kin, task_name):
             np.testing.assert_allclose(np.abs(rate), np.abs(u[finite]), atol=1e-5)
         else:
             np.testing.assert_allclose(rate, (r0.A @ u)[finite], atol=1e-5)
-            np.testing.assert_allclose(r0.lower, -task.gain * r0.h)
+            # Enforced cbf_margin inside the threshold; the reported h is the true one.
+            assert task.margin == load_controller_config().cbf_margin > 0
+            np.testing.assert_allclose(r0.lower, -task.gain * (r0.h - task.margin))
 
 
 def test_point_box_distance_and_jacobian(robot, kin):
