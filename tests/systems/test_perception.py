@@ -64,6 +64,16 @@ def berries_centre(bunch):
     return np.add(bunch.peduncle_top, [0.0, 0.0, -PEDUNCLE_LENGTH - BERRY_RADII[2]])
 
 
+def _render(sensor, root_context):
+    """``sensor``'s label and depth images (first channel) and X_WC in ``root_context``."""
+    context = sensor.GetMyContextFromRoot(root_context)
+    return (
+        sensor.label_image_output_port().Eval(context).data[:, :, 0].copy(),
+        sensor.depth_image_32F_output_port().Eval(context).data[:, :, 0].copy(),
+        sensor.body_pose_in_world_output_port().Eval(context),
+    )
+
+
 class Rig:
     """The home-pose station with cameras and Perception; the head turned toward the bunches."""
 
@@ -104,13 +114,7 @@ class Rig:
 
     def images(self, camera):
         """The camera's current label and depth images and X_WC (renders them)."""
-        sensor = self.sensors[camera]
-        context = sensor.GetMyContextFromRoot(self.context)
-        return (
-            sensor.label_image_output_port().Eval(context).data[:, :, 0].copy(),
-            sensor.depth_image_32F_output_port().Eval(context).data[:, :, 0].copy(),
-            sensor.body_pose_in_world_output_port().Eval(context),
-        )
+        return _render(self.sensors[camera], self.context)
 
 
 @pytest.fixture(scope="module")
@@ -434,13 +438,7 @@ class PosedScene:
         self.kinematics = RobotKinematics(self.robot).plant
 
     def images(self, camera):
-        sensor = self.sensors[camera]
-        context = sensor.GetMyContextFromRoot(self.context)
-        return (
-            sensor.label_image_output_port().Eval(context).data[:, :, 0].copy(),
-            sensor.depth_image_32F_output_port().Eval(context).data[:, :, 0].copy(),
-            sensor.body_pose_in_world_output_port().Eval(context),
-        )
+        return _render(self.sensors[camera], self.context)
 
     def detect(self, camera, label=None):
         image, depth, X_WC = self.images(camera)
