@@ -270,7 +270,10 @@ class ControllerConfig:
     joint's speed toward its limits to what it can shed at that rate). ``tracking_lag`` (not in
     the paper) [s]: the servos' lag, ahead of which every CBF is enforced; ``cbf_margin`` (not
     in the paper) [m]: how far inside their thresholds the distance CBFs are enforced, for the
-    servos' tracking error (:func:`canopies_drake.hqp.tasks._barrier_bound`).
+    servos' tracking error (:func:`canopies_drake.hqp.tasks._barrier_bound`);
+    ``velocity_headroom`` (not in the paper): the commands stay within this fraction of the
+    velocity limits, for the servos' overshoot when they catch up after accelerating (the
+    torso lift's measured speed reached 1.077x its limit under a command at the limit).
     ``guided_max_tool_speed`` (not in the paper) [m/s]: a hand-guided tool's speed cap, ISO
     10218-1's 0.25 m/s (:class:`canopies_drake.hqp.limits.ToolSpeedLimit`). ``faults``: the
     fault detection and protective stop.
@@ -293,6 +296,7 @@ class ControllerConfig:
     acceleration_time: float = 0.2
     tracking_lag: float = 0.03
     cbf_margin: float = 0.0015
+    velocity_headroom: float = 0.95
     guided_max_tool_speed: float = 0.25
     faults: FaultMonitorConfig = field(default_factory=FaultMonitorConfig)
 
@@ -303,6 +307,10 @@ class ControllerConfig:
                 raise ValueError(f"{key}: expected a positive finite number, got {value}")
         if not (math.isfinite(self.tracking_lag) and self.tracking_lag >= 0):
             raise ValueError(f"tracking_lag: expected a time >= 0 in s, got {self.tracking_lag}")
+        if not (math.isfinite(self.velocity_headroom) and 0.5 <= self.velocity_headroom <= 1):
+            raise ValueError(
+                f"velocity_headroom: expected a fraction 0.5..1, got {self.velocity_headroom}"
+            )
         if not (math.isfinite(self.cbf_margin) and 0 <= self.cbf_margin <= 0.05):
             raise ValueError(f"cbf_margin: expected 0..0.05 m, got {self.cbf_margin}")
         if not self.singularity_damping >= 0:

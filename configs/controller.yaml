@@ -33,6 +33,9 @@ tracking_lag: 0.03
 # Not in the paper: the distance CBFs are enforced this far [m] inside their thresholds, for
 # the servos' tracking error (field runs: 1-1.3 mm below a threshold without it).
 cbf_margin: 0.0015
+# Not in the paper: commands stay within this fraction of the velocity limits, for the servos'
+# overshoot as they catch up after accelerating (the torso lift measured 1.077x without it).
+velocity_headroom: 0.95
 # Not in the paper: a hand-guided tool's speed cap [m/s], ISO 10218-1's reduced speed for hand
 # guiding, at the safety level (canopies_drake/hqp/limits.py).
 guided_max_tool_speed: 0.25

@@ -207,13 +207,14 @@ def build_hierarchy(
         for spec in level.tasks:
             if spec.task == "joint_limits":
                 # The rate limit is the hardware's: a slower experiment does not make the joints
-                # weaker.
+                # weaker. The velocity box keeps the servos' overshoot inside the limits.
+                scale = velocity_scale * controller.velocity_headroom
                 tasks.append(
                     JointLimits(
                         q_lo,
                         q_hi,
-                        v_lo * velocity_scale,
-                        v_hi * velocity_scale,
+                        v_lo * scale,
+                        v_hi * scale,
                         controller.joint_limit_gain,
                         np.maximum(-v_lo, v_hi) / controller.acceleration_time,
                         controller.period,

@@ -32,6 +32,9 @@ def test_autonomous_harvest_puts_the_bunch_in_the_box_without_help():
     kinds = [e["kind"] for e in run.events]
     assert "help_request" not in kinds
     assert kinds.index("grasp") < kinds.index("cut") < kinds.index("release")
+    # Measured joint speeds within 1.05x their limits (controller.velocity_headroom: the torso
+    # lift's servo overshot to 1.077x under a command at the limit).
+    assert run.summary["largest_velocity_ratio"] <= 1.05
 
 
 @pytest.mark.slow
