@@ -570,7 +570,14 @@ class HarvestConfig:
     pre_grasp_distance: float = 0.12
     view_distance: float = 0.40
     views: list[list[float]] = field(
-        default_factory=lambda: [[0.0, 0.0], [0.0, 20.0], [30.0, 0.0], [-30.0, 0.0], [0.0, -15.0]]
+        default_factory=lambda: [
+            [0.0, 0.0],
+            [0.0, 20.0],
+            [0.0, 35.0],
+            [30.0, 0.0],
+            [-30.0, 0.0],
+            [0.0, -15.0],
+        ]
     )
     wrist_camera_T: list[float] = field(default_factory=lambda: [0.075, 0.0, -0.21])
     view_reach: float = 1.1

@@ -3,7 +3,7 @@
 import pytest
 
 from canopies_drake.runner import simulate
-from canopies_drake.scenarios import load_scenario
+from canopies_drake.scenarios import load_controller_config, load_scenario
 
 
 @pytest.mark.slow
@@ -30,7 +30,9 @@ def test_hand_guided_tool_moves_with_the_push_and_stops_at_each_constraint():
     # Free space: the tool goes where it is pulled, at about the admittance's F / K_d.
     assert free["moved_along_push_m"] > 0.2
     assert len(constrained) == 3
+    margin = load_controller_config().cbf_margin  # the CBFs hold this far outside
     for push in constrained:
         assert push["final_pull_n"] > 25.0  # the operator still pulls ...
         assert push["final_speed_m_s"] < 0.005  # ... and the tool does not move
-        assert abs(push["closest_cbf_m"]) < 1e-3  # held at a threshold, not short of it
+        # Held at a threshold (plus the margin), not short of it.
+        assert abs(push["closest_cbf_m"] - margin) < 1e-3
