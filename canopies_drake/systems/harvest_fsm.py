@@ -182,6 +182,21 @@ def approach_pose(p_target: np.ndarray, p_torso: np.ndarray) -> tuple[np.ndarray
     return rotation_to_quaternion(R), z
 
 
+def carried_toward(quat_wxyz, p_target, p_torso) -> np.ndarray:
+    """The orientation ``quat_wxyz`` (wxyz) turned about W's z so that the TCP's z axis
+    heads, horizontally, from ``p_torso`` to ``p_target``: a turn about the vertical keeps a
+    held bunch hanging as it was. The box poses use it, so that a bunch grasped far along the
+    row is not carried to the box with the arm twisted toward where it was picked (it left
+    the tool 6 cm short of the release point, and the bunch beside the box, in field runs)."""
+    R = RotationMatrix(Quaternion(np.asarray(quat_wxyz, float))).matrix()
+    z = R[:, 2]
+    if math.hypot(z[0], z[1]) < 1e-6:  # pointing straight up or down: no heading to turn
+        return np.asarray(quat_wxyz, float)
+    d = np.asarray(p_target, float)[:2] - np.asarray(p_torso, float)[:2]
+    turn = math.atan2(d[1], d[0]) - math.atan2(z[1], z[0])
+    return rotation_to_quaternion(RotationMatrix.MakeZRotation(turn).matrix() @ R)
+
+
 def wrist_view_pose(
     p_target,
     p_torso,
@@ -539,7 +554,8 @@ class HarvestFSM(LeafSystem):
             if phase == Phase.PRE_RELEASE:
                 X_WB = self._base(context)
                 p = X_WB @ np.asarray(c.box_release_B)
-                s = self._move(s, s.side, [(p, s.grasp[1])])
+                quat = carried_toward(s.grasp[1], p, X_WB @ self._torso_B)
+                s = self._move(s, s.side, [(p, quat)])
                 return self._enter(s, t, Phase.RELEASE)
             if phase == Phase.RELEASE:
                 s = self._set_tool(s, grip=0.0)
@@ -559,9 +575,10 @@ class HarvestFSM(LeafSystem):
             X_WB = self._base(context)
             p_pre = X_WB @ np.asarray(c.box_pre_release_B)
             p_grasp, quat = s.grasp
-            _, z = approach_pose(p_grasp, X_WB @ self._torso_B)
+            torso_W = X_WB @ self._torso_B
+            _, z = approach_pose(p_grasp, torso_W)
             retract = (p_grasp - c.pre_grasp_distance * z, quat)
-            s = self._move(s, s.side, [retract, (p_pre, quat)])
+            s = self._move(s, s.side, [retract, (p_pre, carried_toward(quat, p_pre, torso_W))])
             return self._enter(s, t, Phase.PRE_RELEASE, "cut")
         if phase == Phase.OPEN_GRIPPER and elapsed >= c.release_time:
             s = self._set_payload(s, (0.0, 0.0, 0.0, 0.0))

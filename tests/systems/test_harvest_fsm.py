@@ -437,3 +437,21 @@ def test_without_a_peduncle_pixel_the_views_aim_above_the_berries():
     np.testing.assert_allclose(aim, G + [0.01, -0.02, -0.015])
     p, quat = rig.out("goal_left").waypoints[-1]
     np.testing.assert_allclose(p, view_tcp(0, aim=aim), atol=1e-12)
+
+
+def test_a_bunch_is_carried_to_the_box_turned_only_about_the_vertical():
+    from canopies_drake.systems.harvest_fsm import carried_toward
+
+    torso, box = np.array([0.0, 0.0, 1.0]), np.array([0.3, 0.0, 0.8])
+    # A grasp far along the row, the tool tilted 20 degrees down (a wrist viewpoint's pose).
+    tilted = RotationMatrix.MakeZRotation(0.9) @ RotationMatrix.MakeYRotation(0.35)
+    quat = tilted.ToQuaternion().wxyz()
+    R0 = tilted.matrix()
+    R = RotationMatrix(Quaternion(carried_toward(quat, box, torso))).matrix()
+    # Turned about W's z only: every axis keeps its height, so the bunch keeps hanging ...
+    np.testing.assert_allclose(R[2], R0[2], atol=1e-12)
+    # ... and the TCP's z now heads from the torso to the box.
+    heading = np.arctan2(R[1, 2], R[0, 2])
+    assert heading == pytest.approx(np.arctan2(box[1] - torso[1], box[0] - torso[0]), abs=1e-12)
+    q, _ = approach_pose([0.6, 0.8, 1.5], torso)  # a horizontal approach: the box's own
+    np.testing.assert_allclose(carried_toward(q, box, torso), approach_pose(box, torso)[0])
