@@ -243,6 +243,8 @@ def test_the_base_is_parked_while_harvesting_unless_the_scenario_frees_it():
     scripted = ["perception=scripted"]
     assert not np.any(_base_speed_limits(load_scenario(HARVEST, scripted)))
     free = load_scenario(HARVEST, [*scripted, "harvest.held=[]"])
-    np.testing.assert_array_equal(_base_speed_limits(free), [-0.5, -0.5, 0.5, 0.5])
+    headroom = resolve(free)[1].velocity_headroom  # the commands keep it under the limits
+    expected = np.multiply([-0.5, -0.5, 0.5, 0.5], headroom)
+    np.testing.assert_allclose(_base_speed_limits(free), expected)
     with pytest.raises(ConfigError, match=r"harvest.held: unknown commanded velocity 'base_w'"):
         load_scenario(HARVEST, ["harvest.held=[base_w]"])
