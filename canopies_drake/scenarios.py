@@ -591,6 +591,10 @@ class HarvestConfig:
     cut_time: float = 0.8
     release_time: float = 1.0
     no_contact_time: float = 3.0
+    #: How far [m] the operator must have moved the tool before a contact counts as theirs
+    #: (the no-contact timer then starts at the let-go); a wrench transient as the arm
+    #: settles into guided mode ended one field run's guided phase before the operator came.
+    guided_min_travel: float = 0.02
     guided_timeout: float = 120.0
     #: Help requests for one bunch before it is skipped (each guided phase lasts at most
     #: ``guided_timeout``).

@@ -10,7 +10,9 @@ around a leaf (above, along the row either way, below), detect, and at the first
 whose detection finds the peduncle, grasp it from there. Only if every reachable viewpoint
 fails (or none is reachable) ask the human (an event, spoken through ``espeak-ng`` by
 :class:`Speaker` when installed), switch that arm to guided mode (hand-guiding, K_p = 0),
-and once contact has been seen and then no contact has lasted ``no_contact_time`` (3 s),
+and once contact has been seen with the tool moved ``guided_min_travel`` from where the
+guided phase began (the operator's hand, not a transient) and then no contact has lasted
+``no_contact_time`` (3 s),
 take the tool's current pose as the grasp pose and continue autonomously from the gripper
 closing on; the operator takes the tool from the last viewpoint tried.
 
@@ -159,6 +161,7 @@ class _State(SharedWhenCopied):
     help: bool = False
     help_attempts: int = 0  # help requests made for the current bunch
     contact_seen: bool = False
+    guided_from: tuple | None = None  # the TCP position when the guided phase began (W, m)
     no_contact_since: float = -1.0
     payloads: tuple = ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
     finished: tuple = ()  # bunches harvested or given up
@@ -409,6 +412,7 @@ class HarvestFSM(LeafSystem):
             help_attempts=s.help_attempts + 1,
             contact_seen=False,
             no_contact_since=-1.0,
+            guided_from=None,
         )
         s = self._enter(s, t, Phase.ASK_HUMAN, "help_request", detail={"reason": reason})
         s = self._set_mode(s, True)
@@ -520,9 +524,17 @@ class HarvestFSM(LeafSystem):
                     s = dataclasses.replace(s, help=False)  # an edge the operator sees
                     return self._enter(s, t, Phase.ASK_HUMAN, "guided_timeout")
                 return self._abandon(context, s, t, "guided_timeout")
+            p = self._X[s.side].Eval(context).translation()
+            if s.guided_from is None:
+                s = dataclasses.replace(s, guided_from=tuple(p))
             contact = self._contact[s.side].Eval(context)[0] > 0.5
+            # A contact counts once the tool has been moved: a transient on the wrist as the
+            # arm settles into guided mode is not the operator's hand.
+            moved = np.linalg.norm(p - np.asarray(s.guided_from)) >= c.guided_min_travel
             if contact:
-                return dataclasses.replace(s, contact_seen=True, no_contact_since=-1.0)
+                return dataclasses.replace(
+                    s, contact_seen=s.contact_seen or moved, no_contact_since=-1.0
+                )
             if not s.contact_seen:
                 return s
             since = s.no_contact_since if s.no_contact_since >= 0 else t

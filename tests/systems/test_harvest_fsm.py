@@ -171,11 +171,17 @@ def test_semi_autonomous_branch_asks_the_human_and_returns_after_3_s_without_con
     assert list(rig.out("mode")) == [1.0, 0.0] and list(rig.out("help_request")) == [1.0, 0.0]
     rig.run(2.0)
     assert rig.phase() == Phase.GUIDED  # no contact yet: keeps waiting
+    # A wrench transient as the arm settles, the tool unmoved: not the operator's hand.
     rig.set_contact("left", 1)
-    rig.run(1.0)
-    # The operator left the tool here.
+    rig.run(0.2)
+    rig.set_contact("left", 0)
+    rig.run(4.0)
+    assert rig.phase() == Phase.GUIDED
+    # The operator grabs the tool, guides it there and lets go.
+    rig.set_contact("left", 1)
     here = RigidTransform([0.1, 0.7, 1.65])
     rig.X["left"].GetMutableData().set_value(here)
+    rig.run(1.0)
     rig.set_contact("left", 0)
     released = rig.context.get_time()
     assert rig.run(5.0, until=Phase.CLOSE_GRIPPER)
