@@ -212,8 +212,8 @@ class SelfCollisions(Task):
     point obstacle is a segment whose ends coincide. ``lag`` [s] enforces the rows ahead of the
     servos' lag, ``margin`` [m] that much inside the threshold (:func:`_barrier_bound`).
 
-    The head moves on its own (the FSM aims it, and keeps its gaze on the row as the torso
-    turns): with ``inputs.head_rate`` the rows' bound includes the rate at which the head's
+    The head moves on its own (the FSM aims it, and turns it against the torso while the head
+    camera detects): with ``inputs.head_rate`` the rows' bound includes the rate at which the head's
     motion changes each distance, n·(J_head,i − (1 − t) J_head,a − t J_head,b) η̇, so an arm
     gives way to an approaching head instead of letting it close in by (its speed)/φ. Measured
     in field runs before: self-collision margins of −1 to −1.5 mm, head to wrist, in 2 of 3."""

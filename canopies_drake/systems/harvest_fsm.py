@@ -403,6 +403,11 @@ class HarvestFSM(LeafSystem):
         s = self._move(s, s.side, [self._home_W(context, s.side)], from_measured=True)
         return self._enter(s, t, Phase.HOME, kind, detail={"bunch_skipped": True})
 
+    def _moved_from(self, context, s: _State) -> float:
+        """How far [m] the tool is from where the guided phase began."""
+        p = self._X[s.side].Eval(context).translation()
+        return float(np.linalg.norm(p - np.asarray(s.guided_from)))
+
     def _ask_help(self, s: _State, t: float, reason: str) -> _State:
         """A help request for the current bunch (the operator reacts to its rising edge), and
         the arm guided."""
@@ -524,17 +529,14 @@ class HarvestFSM(LeafSystem):
                     s = dataclasses.replace(s, help=False)  # an edge the operator sees
                     return self._enter(s, t, Phase.ASK_HUMAN, "guided_timeout")
                 return self._abandon(context, s, t, "guided_timeout")
-            p = self._X[s.side].Eval(context).translation()
             if s.guided_from is None:
+                p = self._X[s.side].Eval(context).translation()
                 s = dataclasses.replace(s, guided_from=tuple(p))
-            contact = self._contact[s.side].Eval(context)[0] > 0.5
-            # A contact counts once the tool has been moved: a transient on the wrist as the
-            # arm settles into guided mode is not the operator's hand.
-            moved = np.linalg.norm(p - np.asarray(s.guided_from)) >= c.guided_min_travel
-            if contact:
-                return dataclasses.replace(
-                    s, contact_seen=s.contact_seen or moved, no_contact_since=-1.0
-                )
+            if self._contact[s.side].Eval(context)[0] > 0.5:
+                # A contact counts once the tool has been moved: a transient on the wrist as
+                # the arm settles into guided mode is not the operator's hand.
+                seen = s.contact_seen or self._moved_from(context, s) >= c.guided_min_travel
+                return dataclasses.replace(s, contact_seen=seen, no_contact_since=-1.0)
             if not s.contact_seen:
                 return s
             since = s.no_contact_since if s.no_contact_since >= 0 else t
