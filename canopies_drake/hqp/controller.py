@@ -33,7 +33,7 @@ from canopies_drake.hqp.hierarchy import Hierarchy
 from canopies_drake.hqp.solver import HierarchicalQP, HQPSolution, HQPStatus, LevelStatus
 from canopies_drake.hqp.tasks import Admittance, TaskInputs
 from canopies_drake.joint_order import NUM_COMMANDED, SIDES
-from canopies_drake.kinematics import KinematicState, RobotKinematics
+from canopies_drake.kinematics import KinematicState, RobotKinematics, integrate_command
 from canopies_drake.scenarios import FaultMonitorConfig
 
 
@@ -90,12 +90,11 @@ class HQPController:
         self.kinematics = kinematics
         self.hierarchy = hierarchy
         self.solver = solver
-        speed_caps = [
-            t.max_speed for tasks in hierarchy.tasks for t in tasks if t.name == "tool_speed_limit"
+        self._speed_limits = [
+            t for tasks in hierarchy.tasks for t in tasks if t.name == "tool_speed_limit"
         ]
-        self.monitor = FaultMonitor(
-            faults or FaultMonitorConfig(), period, min(speed_caps, default=math.inf), tracking_lag
-        )
+        speed_cap = min((t.max_speed for t in self._speed_limits), default=math.inf)
+        self.monitor = FaultMonitor(faults or FaultMonitorConfig(), period, speed_cap, tracking_lag)
         self.period = period
         self.previous_qdot = np.zeros(NUM_COMMANDED)
         self.previous_head: np.ndarray | None = None
@@ -230,6 +229,19 @@ class HQPController:
         previous, self.previous_head = self.previous_head, head
         return None if previous is None else (head - previous) / self.period
 
+    def _midpoint(self, state: KinematicState, head_rate) -> KinematicState | None:
+        """The state half a tick ahead along the previous command and the head's rate, for the
+        tool speed cap (:class:`~canopies_drake.hqp.limits.ToolSpeedLimit`); None while no
+        guided tool has a cap (it costs one more kinematics evaluation)."""
+        if not any(t.active for t in self._speed_limits):
+            return None
+        half = 0.5 * self.period
+        q = integrate_command(state.q, self.previous_qdot, half)
+        head = self.previous_head  # this tick's sample (None: the state was computed without)
+        if head is not None and head_rate is not None:
+            head = head + half * head_rate
+        return self.kinematics.compute(q, head)
+
     def _solve(self, state: KinematicState, inputs: TaskInputs, faults: dict[str, str]):
         """The cascade on this tick's rows: (solution or None, CBF values, time after the rows).
         Rows that fail their checks and a failed cascade are entered in ``faults``."""
@@ -237,6 +249,7 @@ class HQPController:
             side: state.frames[frame].J_W @ self.previous_qdot
             for side, frame in self._admittance_frames.items()
         }
+        inputs.midpoint = self._midpoint(state, inputs.head_rate)
         try:
             levels = self.hierarchy.levels(state, inputs)
         except ValueError as e:  # a row the input checks did not foresee

@@ -28,7 +28,15 @@ tools' speed cap.
   (a cube's 3 face normals, 6 edge and 4 corner directions). Those 26 half-spaces bound a
   polytope whose farthest vertex is 1.128 c from the origin, so ``c = v_max / 1.128`` keeps
   ``‖J_p q̇‖ <= v_max`` exactly; the cap then lies between 0.886 v_max and v_max depending on
-  the direction. Rows of a tool that is not guided have infinite bounds.
+  the direction. Rows of a tool that is not guided have infinite bounds. The measured speed is
+  the chord over a tick, ``‖p(q + T q̇) − p(q)‖ / T``, which is ``J_p q̇`` at the tick's
+  midpoint to second order, not at its start: where the Jacobian turns within the tick (the
+  base turning, a wrist near a singularity) ``J_p(q) q̇`` undershot the chord by up to 8 %.
+  With ``inputs.midpoint``, the state at ``q + T/2 q̇_prev`` (the controller supplies it while a
+  tool is guided), each side's bound shrinks by ``r = min(1, ‖J_p q̇_prev‖ / ‖J_p,mid q̇_prev‖)``,
+  so a command along the last one meets the cap over the whole tick. The rows keep ``J_p(q)``:
+  rows at the midpoint Jacobian, next to the admittance's rows at ``J(q)``, are nearly but not
+  exactly parallel, and that sliver made the levels below falsely infeasible.
 """
 
 from __future__ import annotations
@@ -201,6 +209,11 @@ class ToolSpeedLimit(Task):
         self.guided = {s: False for s in self.sides}
         self._bounds: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 
+    @property
+    def active(self) -> bool:
+        """Whether any of its tools is guided (its rows bind)."""
+        return any(self.guided.values())
+
     def set_guided(self, side: str, guided: bool) -> None:
         if side in self.guided:
             self.guided[side] = bool(guided)
@@ -216,11 +229,26 @@ class ToolSpeedLimit(Task):
             self._bounds[key] = (lower, upper)
         return self._bounds[key]
 
+    def _chord_ratio(self, side: str, J_p: np.ndarray, inputs) -> float:
+        """``r`` of the module docstring: 1 without a midpoint or a previous motion."""
+        if inputs.midpoint is None or inputs.previous_qdot is None:
+            return 1.0
+        J_mid = inputs.midpoint.frames[self.frames[side]].J_W[:3]
+        start = float(np.linalg.norm(J_p @ inputs.previous_qdot))
+        middle = float(np.linalg.norm(J_mid @ inputs.previous_qdot))
+        return min(1.0, start / middle) if middle > 1e-9 else 1.0
+
     def rows(self, state, inputs):
         k = len(_DIRECTIONS)
         A = np.empty((k * len(self.sides), NUM_COMMANDED))
+        ratios = np.ones(len(self.sides))
         for i, side in enumerate(self.sides):
             J_p = state.frames[self.frames[side]].J_W[:3]
             np.matmul(_DIRECTIONS, J_p, out=A[k * i : k * i + k])
+            if self.guided[side]:
+                ratios[i] = self._chord_ratio(side, J_p, inputs)
         lower, upper = self._bounds_for(tuple(self.guided[s] for s in self.sides))
-        return Rows(A, lower, upper)
+        if np.all(ratios == 1.0):
+            return Rows(A, lower, upper)
+        scale = np.repeat(ratios, k)
+        return Rows(A, lower * scale, upper * scale)

@@ -51,7 +51,9 @@ class TaskInputs:
     end-effector velocity); ``posture`` and ``posture_rate`` are q_d and q̇_d of the 16 torso
     and arm joints; ``previous_qdot`` is the previous tick's 18 commands (the rate limit of
     :class:`~canopies_drake.hqp.limits.JointLimits`; None: from rest); ``head_rate`` is the
-    head's measured pan and tilt rate [rad/s] (the self-collision rows' moving head; None: still).
+    head's measured pan and tilt rate [rad/s] (the self-collision rows' moving head; None: still);
+    ``midpoint`` is the kinematic state half a tick ahead along the previous command (the tool
+    speed cap bounds the motion over the whole tick with it; None: not computed).
     """
 
     references: dict[str, EndEffectorReference] = field(default_factory=dict)
@@ -61,6 +63,7 @@ class TaskInputs:
     posture_rate: np.ndarray | None = None
     previous_qdot: np.ndarray | None = None
     head_rate: np.ndarray | None = None
+    midpoint: KinematicState | None = None
 
 
 class Task:

@@ -66,10 +66,39 @@ def test_a_guided_tool_never_exceeds_the_speed_cap_under_an_80_N_push(setup, hie
         p_next = kin.compute(q).frames["right_tcp"].p_W.copy()
         speeds.append(np.linalg.norm(p_next - p) / controller.period)
         p = p_next
-    # Uncapped, 80 N / K_d = 0.32 m/s. The cap is on the commanded velocity J q̇; the Euler
-    # step's position change differs from it only to second order.
-    assert max(speeds) <= controller.guided_max_tool_speed * 1.002
+    # Uncapped, 80 N / K_d = 0.32 m/s. The cap is on J q̇ at the tick's midpoint, which is the
+    # Euler step's chord up to the change of q̇ between ticks.
+    assert max(speeds) <= controller.guided_max_tool_speed * 1.0005
     assert max(speeds) > 0.8 * controller.guided_max_tool_speed  # and the tool does move
+
+
+def test_the_speed_cap_holds_over_the_tick_where_the_jacobian_turns(setup):
+    """A start of the safety campaign (bench/safety_campaign.py, seed 377) where the right arm's
+    Jacobian turns within a tick: pushed at 77 N toward the torso, its tool's chord over a tick
+    went 0.6 % past the cap while J(q_k) q̇ met it exactly. The rows take the Jacobian at the
+    tick's midpoint, so the chord meets the cap too, up to the change of the command between
+    ticks (0.08 % here)."""
+    robot, controller, kin, home, make = setup
+    core = make("figure11_admittance_posture")
+    q = np.zeros(19)
+    q[3:13] = [-0.0662, 0.1522, 0.9188, -0.1377, 0.3825, -1.366, -0.336, 1.2783, 0.2331, 0.7153]
+    q[13:] = [0.0341, 0.0211, -1.4196, 0.1347, 0.6146, 0.1256]
+    head = np.array([0.2281, 0.1308])
+    refs = references(kin, q)
+    state = kin.compute(q, head)
+    p = state.frames["right_tcp"].p_W.copy()
+    speeds = []
+    for _ in range(150):
+        d = state.point("torso_top").p_W - state.frames["right_tcp"].p_W
+        wrench = {"right": np.r_[77.2 * d / np.linalg.norm(d), np.zeros(3)]}
+        result = core.tick(q, TaskInputs(references=refs, wrench_W=wrench), head, mode=[0, 1])
+        assert not result.stopped
+        q = integrate_command(q, result.qdot, controller.period)
+        state = kin.compute(q, head)
+        speeds.append(np.linalg.norm(state.frames["right_tcp"].p_W - p) / controller.period)
+        p = state.frames["right_tcp"].p_W.copy()
+    assert max(speeds) <= controller.guided_max_tool_speed * 1.001
+    assert max(speeds) > 0.95 * controller.guided_max_tool_speed  # the cap binds
 
 
 def test_a_guided_tool_stays_put_while_the_other_arm_follows_a_10_cm_step(setup):

@@ -130,3 +130,30 @@ def test_speed_cap_rows_bind_only_guided_tools(setup):
         assert 0.25 / _CIRCUMRADIUS - 1e-5 <= speed <= 0.25 + 1e-5
     with pytest.raises(ValueError, match="max_speed"):
         ToolSpeedLimit(("left",), float("nan"))
+
+
+def test_speed_cap_bound_shrinks_by_the_chord_ratio_at_the_midpoint(setup):
+    """The cap bounds the chord over the tick: where the tool moves faster at the tick's
+    midpoint than at its start along the last command, the bound shrinks by that ratio; where
+    it moves slower, the bound stays (the command at the start is capped too)."""
+    robot, kin, _, _ = setup
+    task = ToolSpeedLimit(("left", "right"), 0.25)
+    task.set_guided("right", True)
+    q = home_positions(robot)
+    state = kin.compute(q)
+    previous = np.zeros(18)
+    previous[[12, 13, 15]] = [0.4, -0.3, 0.5]  # right arm joints
+    q_mid = q.copy()
+    q_mid[13:] += 0.3
+    midpoint = kin.compute(q_mid)
+    J, J_mid = state.frames["right_tcp"].J_W[:3], midpoint.frames["right_tcp"].J_W[:3]
+    ratio = np.linalg.norm(J @ previous) / np.linalg.norm(J_mid @ previous)
+    rows = task.rows(state, TaskInputs(previous_qdot=previous, midpoint=midpoint))
+    np.testing.assert_allclose(rows.A[13:], _DIRECTIONS @ J)  # the rows keep J(q)
+    assert np.all(np.isinf(rows.upper[:13]))  # the left tool is not guided
+    np.testing.assert_allclose(rows.upper[13:], min(1.0, ratio) * 0.25 / _CIRCUMRADIUS)
+    # Swapped, the midpoint is the slower one: the bound stays.
+    rows = task.rows(midpoint, TaskInputs(previous_qdot=previous, midpoint=state))
+    expected = min(1.0, 1.0 / ratio) * 0.25 / _CIRCUMRADIUS
+    np.testing.assert_allclose(rows.upper[13:], expected)
+    assert ratio != pytest.approx(1.0, abs=1e-3)
