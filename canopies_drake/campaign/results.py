@@ -16,7 +16,8 @@ Campaign folder ``DIR``:
 * ``logs/worker-<k>.log``: what the local engine's worker ``k`` printed.
 
 Columns (stable; nulls where a figure does not apply, e.g. bunch columns of a ``hold`` run, or
-every figure of a run that failed before its simulation ended):
+every figure of a run that failed before its simulation ended; the help and wrist columns
+are null but in ``harvest`` runs, the motion columns but in ``harvest`` and ``lab`` runs):
 
 =============================  ===============================================================
 ``run``                        run index, 0 .. runs - 1 (int)
@@ -30,6 +31,8 @@ every figure of a run that failed before its simulation ended):
                                ``worker died: signal SIGABRT`` and the like (string)
 ``bunches_present``            bunches in the row (``scenario.vineyard.layout()``)
 ``bunches_occluded``           of them, hidden behind a leaf
+``bunches_head_only``          of those, hidden from the head camera only (``hidden_from:
+                               head``): a wrist camera viewpoint can find the peduncle
 ``bunches_in_box``             harvested into the box (harvest runs)
 ``all_bunches_in_box``         verdict: every bunch in the box
 ``finished``                   verdict: the FSM reached ``done``
@@ -39,11 +42,22 @@ every figure of a run that failed before its simulation ended):
                                guided phase before any cut (null without help requests)
 ``help_requests``              help requests made
 ``help_requests_occluded``     of them, for a bunch that is truly occluded
+``help_requests_head_only``    of them, for a bunch hidden from the head camera only: the
+                               wrist camera's viewpoints did not find its peduncle either
+``found_by_wrist``             bunches (distinct) whose grasp started from the wrist camera's
+                               detection (an FSM ``pre_grasp`` transition with ``camera:
+                               wrist``); normally the head-only ones
 ``seconds_per_bunch``          simulated time over ``bunches_in_box`` [s] (null for none)
 ``min_cbf_margin_<task>``      smallest CBF value above its threshold over the run, per task
                                ``joint_limits`` [rad or m], ``self_collisions`` [m],
                                ``virtual_walls`` [m] (null if the hierarchy has no such task)
 ``largest_limit_excess``       largest joint position past its limit [rad or m]
+``largest_velocity_ratio``     largest measured joint speed (torso and arms) over its velocity
+                               limit, over the run (1 = at the limit; dimensionless)
+``chatter_reversals_per_s``    command chatter: reversals per second (turns of at least 20 % of
+                               its limit) of the commanded velocity that reverses most [1/s]
+``chatter_command``            which commanded velocity that is (a name of :data:`canopies_
+                               drake.joint_order.COMMANDED_VELOCITIES`, string)
 ``fault_<kind>``               fault onsets per kind of :data:`canopies_drake.hqp.faults.
                                FAULT_KINDS` (``fault_non_finite_input``, ``fault_bad_mode``,
                                ``fault_stale_state``, ``fault_solver_failure``,
@@ -107,6 +121,7 @@ _RESULT_TYPES: list[tuple[str, pa.DataType]] = [
     ("error", pa.string()),
     ("bunches_present", pa.int64()),
     ("bunches_occluded", pa.int64()),
+    ("bunches_head_only", pa.int64()),
     ("bunches_in_box", pa.int64()),
     ("all_bunches_in_box", pa.bool_()),
     ("finished", pa.bool_()),
@@ -115,9 +130,14 @@ _RESULT_TYPES: list[tuple[str, pa.DataType]] = [
     ("help_sequence_ok", pa.bool_()),
     ("help_requests", pa.int64()),
     ("help_requests_occluded", pa.int64()),
+    ("help_requests_head_only", pa.int64()),
+    ("found_by_wrist", pa.int64()),
     ("seconds_per_bunch", pa.float64()),
     *((f"min_cbf_margin_{t}", pa.float64()) for t in CBF_TASKS),
     ("largest_limit_excess", pa.float64()),
+    ("largest_velocity_ratio", pa.float64()),
+    ("chatter_reversals_per_s", pa.float64()),
+    ("chatter_command", pa.string()),
     *((f"fault_{k}", pa.int64()) for k in FAULT_KINDS),
     ("protective_stops", pa.int64()),
     ("protective_stop_s", pa.float64()),

@@ -77,38 +77,79 @@ def _count(value) -> int | None:
     return None if value is None else int(value)
 
 
+def _float(value) -> float | None:
+    return None if value is None else float(value)
+
+
+def bunch_columns(layout, events: list[dict], harvest: bool) -> dict:
+    """The bunch, help-request and wrist-retry columns of a run whose row has the bunches
+    ``layout`` (:meth:`canopies_drake.scenarios.VineyardConfig.layout`) and the FSM ``events``;
+    the counts of events are null unless the run is a ``harvest``. A head-only bunch is an
+    occluded one with ``hidden_from == "head"``; a wrist find is a ``pre_grasp`` transition
+    whose detection came from ``camera: wrist``."""
+    occluded = {b.name for b in layout if b.occluded}
+    head_only = {b.name for b in layout if b.occluded and b.hidden_from == "head"}
+    helps = [e for e in events if e["kind"] == "help_request"]
+    wrist = {
+        e.get("bunch")
+        for e in events
+        if (e["kind"], e.get("phase"), e.get("camera")) == ("transition", "pre_grasp", "wrist")
+    }
+    columns = {
+        "bunches_present": len(layout),
+        "bunches_occluded": len(occluded),
+        "bunches_head_only": len(head_only),
+    }
+    if harvest:
+        columns.update(
+            {
+                "help_requests": len(helps),
+                "help_requests_occluded": sum(e["bunch"] in occluded for e in helps),
+                "help_requests_head_only": sum(e["bunch"] in head_only for e in helps),
+                "found_by_wrist": len(wrist),
+            }
+        )
+    return columns
+
+
+def motion_columns(summary: dict) -> dict:
+    """The motion columns from a summary's :func:`canopies_drake.runner.motion_figures` (top
+    level keys; absent, e.g. in a ``hold`` run or one stopped before its figures: nulls):
+    the largest measured joint speed over its limit (dimensionless), the chatter of the most
+    reversing command [reversals/s] and its name."""
+    command = summary.get("chatter_command")
+    return {
+        "largest_velocity_ratio": _float(summary.get("largest_velocity_ratio")),
+        "chatter_reversals_per_s": _float(summary.get("chatter_reversals_per_s")),
+        "chatter_command": None if command is None else str(command),
+    }
+
+
 def summary_row(job: Job, scenario, summary: dict, events: list[dict]) -> dict:
     """The result columns of a simulated run from its ``summary`` and ``events``."""
     row = empty_row(job.run, job.params)
     verdict = summary.get("verdict", {})
-    harvest = scenario.experiment == "harvest"
     try:
         layout = scenario.vineyard.layout()
     except ValueError:
         layout = []
-    occluded = {b.name for b in layout if b.occluded}
-    helps = [e for e in events if e["kind"] == "help_request"]
     in_box = verdict.get("bunches_in_box")
     simulated = summary.get("simulated_time_s")
     interrupted = summary.get("interrupted")
     margins = summary.get("min_cbf_margin_m") or {}
     faults = summary.get("fault_counts")
     ticks = summary.get("solver_status_counts")
+    row.update(bunch_columns(layout, events, scenario.experiment == "harvest"))
+    row.update(motion_columns(summary))
     row.update(
         {
             "error": interrupted["reason"] if interrupted else None,
-            "bunches_present": len(layout),
-            "bunches_occluded": len(occluded),
             "bunches_in_box": _count(in_box),
             "all_bunches_in_box": verdict.get("all_bunches_in_box"),
             "finished": verdict.get("finished"),
             "safety_respected": verdict.get("safety_respected"),
             "no_faults": verdict.get("no_faults"),
             "help_sequence_ok": verdict.get("help_then_guided_then_autonomous"),
-            "help_requests": len(helps) if harvest else None,
-            "help_requests_occluded": sum(e["bunch"] in occluded for e in helps)
-            if harvest
-            else None,
             "seconds_per_bunch": simulated / in_box if in_box else None,
             "largest_limit_excess": summary.get("largest_limit_excess"),
             "protective_stops": summary.get("protective_stops"),

@@ -25,11 +25,13 @@ from canopies_drake.campaign.report import (
     distribution,
     failures,
     format_report,
+    motion,
     overall_rates,
     rates_by_axis,
     wilson_interval,
+    wrist_retry,
 )
-from canopies_drake.campaign.results import RESULT_COLUMNS, empty_row, write_table
+from canopies_drake.campaign.results import RESULT_COLUMNS, empty_row, table, write_table
 from canopies_drake.campaign.spec import Axis, CampaignSpec, spec_yaml
 from canopies_drake.cli import main
 
@@ -355,6 +357,105 @@ def test_the_report_of_a_campaign_without_failures_or_harvests(tmp_path):
     assert text.endswith("failures: none")
 
 
+# --- motion and the wrist camera ------------------------------------------------------------
+
+#: Per run, the largest joint speed over its limit: sorted, 0.5, 0.8 x 8, 0.9, 1.0, 1.02 x 5,
+#: 1.04, 1.06, 1.1, 1.2; median (0.9 + 1.0) / 2, p99 at 0.99 x 19 = 18.81: 1.1 + 0.81 x 0.1.
+VELOCITY_RATIOS = [0.8] * 8 + [1.02] * 5 + [0.5, 0.9, 1.0, 1.04, 1.06, 1.1, 1.2]
+#: Chatter [reversals/s]: 0.5 but runs 3, 7 and 12; the two worst (10 % of 20) are torso_lift
+#: while left_arm_1 is the most frequent command overall.
+CHATTER = {3: (2.0, "right_arm_2"), 7: (3.5, "torso_lift"), 12: (2.5, "torso_lift")}
+MOTION_COLUMNS = (
+    "largest_velocity_ratio",
+    "chatter_reversals_per_s",
+    "chatter_command",
+    "bunches_head_only",
+    "found_by_wrist",
+    "help_requests_head_only",
+)
+
+
+def motion_table() -> pa.Table:
+    """20 harvest runs with motion and wrist figures, then run 20 that died (all null). Run i
+    has i % 3 head-only bunches (19 in all); the wrist camera finds one if there are any (13)
+    and the second needs help (6 requests)."""
+    rows = []
+    for i in range(20):
+        row = empty_row(i, {})
+        chatter, command = CHATTER.get(i, (0.5, "left_arm_1"))
+        head_only = i % 3
+        row.update(
+            passed=True,
+            bunches_present=3,
+            bunches_occluded=head_only,
+            bunches_head_only=head_only,
+            found_by_wrist=min(head_only, 1),
+            help_requests=head_only - min(head_only, 1),
+            help_requests_occluded=head_only - min(head_only, 1),
+            help_requests_head_only=head_only - min(head_only, 1),
+            largest_velocity_ratio=VELOCITY_RATIOS[i],
+            chatter_reversals_per_s=chatter,
+            chatter_command=command,
+        )
+        rows.append(row)
+    rows.append({**empty_row(20, {}), "passed": False, "error": "worker died: signal SIGKILL"})
+    return table(CampaignSpec(scenario="random_row_harvest", runs=21), rows)
+
+
+def test_motion_figures_count_the_runs_past_the_target_and_the_worst_runs_command():
+    m = motion(motion_table())
+    v = m.velocity_ratio
+    assert (v.n, v.missing, v.min, v.max, v.above) == (20, 1, 0.5, 1.2, 3)  # 1.06, 1.1, 1.2
+    assert v.median == pytest.approx(0.95) and v.p99 == pytest.approx(1.181)
+    c = m.chatter
+    assert (c.n, c.median, c.max) == (20, 0.5, 3.5)
+    assert c.p99 == pytest.approx(2.5 + 0.81 * 1.0)
+    assert (m.worst_runs, m.worst_command, m.worst_command_runs) == (2, "torso_lift", 2)
+    # The worst 3 of 20 (ceil(2.4)) add run 3's right_arm_2; the worst 10 add left_arm_1 x 7.
+    assert motion(motion_table(), worst_share=0.12).worst_command_runs == 2
+    assert motion(motion_table(), worst_share=0.5).worst_command == "left_arm_1"
+
+
+def test_the_worst_runs_tie_goes_to_the_worse_runs_command():
+    rows = [
+        {**empty_row(0, {}), "chatter_reversals_per_s": 1.0, "chatter_command": "torso_yaw"},
+        {**empty_row(1, {}), "chatter_reversals_per_s": 2.0, "chatter_command": "base_v"},
+    ]
+    m = motion(table(CampaignSpec(scenario="home_pose", runs=2), rows), worst_share=1.0)
+    assert (m.worst_runs, m.worst_command, m.worst_command_runs) == (2, "base_v", 1)
+
+
+def test_wrist_retries_sum_over_the_runs_that_count_them():
+    w = wrist_retry(motion_table())
+    assert (w.runs, w.head_only, w.found_by_wrist, w.help_requests_head_only) == (20, 19, 13, 6)
+
+
+def test_the_report_prints_the_motion_and_the_wrist_retries():
+    lines = format_report(motion_table()).splitlines()
+    assert (
+        "wrist retry: 19 bunches hidden from the head camera only (20 runs), 13 found by the "
+        "wrist camera, 6 help requests for them" in lines
+    )
+    speed = _block(lines, "motion: largest measured joint speed over its velocity limit")
+    assert speed[0].split() == ["runs", "min", "median", "p99", "max", "above", "1.05"]
+    assert speed[1].split() == ["20", "0.500", "0.950", "1.181", "1.200", "3"]
+    assert len({len(line) for line in speed}) == 1  # aligned
+    chatter = _block(lines, "motion: command chatter per run")
+    assert chatter[0].split()[:4] == ["runs", "median", "p99", "max"]
+    assert chatter[1].split() == ["20", "0.50", "3.31", "3.50", "torso_lift", "(2", "of", "2)"]
+
+
+def test_a_table_from_before_the_motion_columns_still_reports():
+    old = motion_table().drop_columns(list(MOTION_COLUMNS))
+    text = format_report(old)
+    assert "wrist retry: not counted (no harvest run with the wrist columns)" in text
+    assert "motion: no run has motion figures (no harvest or lab run, or an older table)" in text
+    assert "passed 20 of 21 runs" in text and "failures (1; those with an error first)" in text
+    m = motion(old)
+    assert m.velocity_ratio.n == 0 and m.worst_command is None and math.isnan(m.chatter.max)
+    assert wrist_retry(old).runs == 0
+
+
 # --- the command line --------------------------------------------------------------------------
 
 
@@ -429,5 +530,9 @@ def test_the_report_of_a_real_smoke_campaign(tmp_path, monkeypatch, capsys):
     assert "  runs      4 of 4 done, 4 failed (0 with an error)" in out  # stopped at 2 s
     assert "passed 0 of 4 runs = 0.0 %, 95 % Wilson interval [0.0, 49.0] %" in out
     assert "000003  runs/000003  not all bunches in box, not finished" in out
+    # The motion figures reach the table from each run's summary.json: every run has them.
+    speed = _block(out.splitlines(), "motion: largest measured joint speed")
+    assert speed[1].split()[0] == "4" and 0.0 < float(speed[1].split()[4]) < 2.0
+    assert "wrist retry: " in out and " bunches hidden from the head camera only (4 runs), " in out
     assert main(["report", str(folder / "runs" / "000000")]) == 0  # a failure's own folder
     assert capsys.readouterr().out.startswith("000000: FAIL")

@@ -100,6 +100,69 @@ def test_a_row_counts_help_requests_for_truly_occluded_bunches():
     assert set(row) == {"run", "station.wrist_ft.seed", *RESULT_COLUMNS}
 
 
+def _wrist_events() -> list[dict]:
+    """Events of a harvest of four bunches: ``seen`` grasped from the head camera, ``peek``
+    from the wrist camera (the retry twice: a slipped grasp), ``peek_again`` not found from any
+    viewpoint (help asked twice), ``hidden`` asked for at once."""
+
+    def transition(t, phase, bunch, **detail):
+        return {"time": t, "kind": "transition", "phase": phase, "bunch": bunch, **detail}
+
+    return [
+        transition(1.0, "pre_grasp", "seen", camera="head"),
+        transition(9.0, "move_to_view", "peek", camera="head", view=0),
+        transition(12.0, "pre_grasp", "peek", camera="wrist", view=0),
+        transition(20.0, "pre_grasp", "peek", camera="wrist", view=1),
+        transition(30.0, "move_to_view", "peek_again", camera="head", view=0),
+        {"time": 40.0, "kind": "help_request", "phase": "wait_help", "bunch": "peek_again"},
+        {"time": 45.0, "kind": "help_request", "phase": "wait_help", "bunch": "peek_again"},
+        {"time": 50.0, "kind": "help_request", "phase": "wait_help", "bunch": "hidden"},
+        {"time": 55.0, "kind": "grasp", "phase": "grip", "bunch": "hidden", "camera": "wrist"},
+    ]
+
+
+FOUR_BUNCHES = (
+    "vineyard.bunches=[{name: seen, peduncle_top: [-0.3, 0.8, 1.65]},"
+    " {name: peek, peduncle_top: [0.0, 0.8, 1.65], occluded: true, hidden_from: head},"
+    " {name: peek_again, peduncle_top: [0.3, 0.8, 1.65], occluded: true, hidden_from: head},"
+    " {name: hidden, peduncle_top: [0.6, 0.8, 1.65], occluded: true}]"
+)
+
+
+def test_a_row_counts_the_wrist_cameras_finds_and_the_motion_figures():
+    scenario = load_scenario("semi_autonomous_harvest", [FOUR_BUNCHES])
+    summary = _harvest_summary()
+    summary.update(
+        largest_velocity_ratio=1.0625,
+        chatter_reversals_per_s=0.75,
+        chatter_command="right_arm_4",
+    )
+    row = summary_row(Job(0, "semi_autonomous_harvest", [], {}), scenario, summary, _wrist_events())
+    assert (row["bunches_present"], row["bunches_occluded"], row["bunches_head_only"]) == (4, 3, 2)
+    # The wrist found peek (twice: one bunch); the grasp event's camera is no pre_grasp.
+    assert row["found_by_wrist"] == 1
+    assert (row["help_requests"], row["help_requests_occluded"]) == (3, 3)
+    assert row["help_requests_head_only"] == 2  # peek_again, asked twice; hidden is not one
+    assert row["largest_velocity_ratio"] == 1.0625
+    assert row["chatter_reversals_per_s"] == 0.75 and row["chatter_command"] == "right_arm_4"
+    t = table(CampaignSpec(scenario="semi_autonomous_harvest", runs=1), [row])
+    assert t.column("chatter_command").to_pylist() == ["right_arm_4"]
+    assert t.schema.field("found_by_wrist").type == pa.int64()
+
+
+def test_a_hold_run_has_no_help_wrist_or_motion_figures():
+    scenario = load_scenario("home_pose", [FOUR_BUNCHES])
+    summary = {"experiment": "hold", "simulated_time_s": 1.0, "interrupted": None}
+    summary["verdict"] = {"pass": True}
+    row = summary_row(Job(0, "home_pose", [], {}), scenario, summary, [])
+    assert (row["bunches_occluded"], row["bunches_head_only"]) == (3, 2)  # the row's layout
+    for name in ("help_requests", "help_requests_head_only", "found_by_wrist"):
+        assert row[name] is None, name
+    for name in ("largest_velocity_ratio", "chatter_reversals_per_s", "chatter_command"):
+        assert row[name] is None, name
+    assert row["passed"] is True
+
+
 def test_an_interrupted_run_fails_with_its_reason():
     scenario = load_scenario("semi_autonomous_harvest")
     summary = _harvest_summary()
