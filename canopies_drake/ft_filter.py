@@ -29,10 +29,20 @@ admittance task (:mod:`canopies_drake.hqp.tasks`).
 
 Contact detection (in the spirit of Lippi et al., 2021, as the paper cites): the thresholds come
 from data. A contact-free window of low-pass-filtered compensated wrenches gives each axis's mean
-μ and standard deviation σ; an axis is "above" when |w − μ| > k σ + floor. Contact starts when
-some axis has stayed above for ``min_contact_time`` and ends when every axis has stayed below
-``hysteresis`` times its threshold for ``min_release_time``, so isolated noise spikes toggle
-nothing. Outside contact the filter's external wrench is zero.
+μ and standard deviation σ; an axis is "above" when |w − μ| > k σ⁺ + floor, with σ⁺ the 99 %
+upper confidence bound of σ (:func:`sigma_upper_bound`) from the window's effective number of
+samples (:func:`variance_inflation`: the low-pass correlates neighbouring samples). A robot
+zeroes over a fraction of a second: at the plant's 100 Hz the 0.35 s zeroing window holds 35
+samples, worth 21 independent ones, from which σ comes out as much as 35 % low (in 1 % of
+windows), and with six axes at k = 4.5 the detector then reported ~4 false contacts a minute
+on sensor noise alone. Each one restarted a hand-guided phase's no-contact timer: at 10x the
+field's F/T noise the tool went back to work 11 s after the operator let go instead of 3 s.
+With σ⁺ (1.57 σ̂ from that window), none in 15 simulated minutes (``tests/test_ft_filter.py``);
+the filter system then tightens σ⁺ as the robot holds still
+(:mod:`canopies_drake.systems.ft_filter`). Contact starts when some axis has stayed above for
+``min_contact_time`` and ends when every axis has stayed below ``hysteresis`` times its
+threshold for ``min_release_time``, so isolated noise spikes toggle nothing. Outside contact
+the filter's external wrench is zero.
 """
 
 import dataclasses
@@ -323,15 +333,52 @@ class ContactThresholds:
         return cls(np.zeros(6), np.zeros(6), np.full(6, np.inf))
 
 
-def calibrate_contact_thresholds(window, config: FTFilterConfig) -> ContactThresholds:
+#: z of the 1 % lower tail of the standard normal (the χ² quantile of :func:`sigma_upper_bound`).
+_Z_01 = -2.3263478740408408
+
+
+def sigma_upper_bound(std, n: float):
+    """The 99 % upper confidence bound of a standard deviation estimated as ``std`` from ``n``
+    independent Gaussian samples: ``std · sqrt((n − 1) / χ²₀.₀₁(n − 1))``, the χ² quantile by
+    the Wilson–Hilferty approximation (within 1.2 % of the exact one at 10 samples, 0.2 % at 35)."""
+    nu = n - 1.0
+    chi2 = nu * (1.0 - 2.0 / (9.0 * nu) + _Z_01 * math.sqrt(2.0 / (9.0 * nu))) ** 3
+    return std * math.sqrt(nu / chi2)
+
+
+def variance_inflation(cutoff_hz: float, period: float) -> float:
+    """``1 + 2 Σ_k ρ_k²``, ρ_k the autocorrelation at lag k of the low-pass
+    (:func:`lowpass_coefficients`) output on white noise, from its impulse response: n
+    consecutive outputs weigh a variance as ``n / variance_inflation`` independent samples
+    would (1.69 at 20 Hz and 100 Hz, 4.96 at 500 Hz)."""
+    a, b = lowpass_coefficients(cutoff_hz, period)
+    lags = math.ceil(math.log(1e-12) / math.log(max(abs(a), 1e-12))) + 2
+    h = np.empty(lags + 1)
+    h[0], h[1:] = b, b * (1.0 + a) * a ** np.arange(lags)
+    r = np.correlate(h, h, mode="full")[len(h) - 1 :]
+    rho = r[1:] / r[0]
+    return 1.0 + 2.0 * float(np.sum(rho * rho))
+
+
+def contact_threshold(std, n_effective: float, config: FTFilterConfig) -> np.ndarray:
+    """k σ⁺ + floor per axis (module docstring), σ⁺ the upper bound of ``std`` (6) measured
+    over ``n_effective`` independent samples (at least 2)."""
+    floor = np.array([config.force_floor] * 3 + [config.torque_floor] * 3)
+    bound = sigma_upper_bound(np.asarray(std, float), max(2.0, n_effective))
+    return config.threshold_sigma * bound + floor
+
+
+def calibrate_contact_thresholds(
+    window, config: FTFilterConfig, period: float
+) -> ContactThresholds:
     """Thresholds from a contact-free window (n x 6) of filtered, compensated wrenches (what the
-    detector will see): k σ + floor per axis, k = ``config.threshold_sigma``."""
+    detector will see), sampled every ``period`` [s]: :func:`contact_threshold` per axis."""
     W = np.asarray(window, float).reshape(-1, 6)
     if len(W) < 10:
         raise ValueError(f"calibrate_contact_thresholds: need >= 10 samples, got {len(W)}")
     mean, std = W.mean(axis=0), W.std(axis=0)
-    floor = np.array([config.force_floor] * 3 + [config.torque_floor] * 3)
-    return ContactThresholds(mean, std, config.threshold_sigma * std + floor)
+    n_effective = len(W) / variance_inflation(config.cutoff_hz, period)
+    return ContactThresholds(mean, std, contact_threshold(std, n_effective, config))
 
 
 class ContactDetector:

@@ -15,6 +15,8 @@ from canopies_drake.ft_filter import (
     estimate_added_mass,
     external_wrench_W,
     identify_payload,
+    sigma_upper_bound,
+    variance_inflation,
 )
 from canopies_drake.scenarios import FTFilterConfig
 
@@ -199,7 +201,7 @@ def filtered_noise(n, seed, std=(0.05, 0.05, 0.05, 0.005, 0.005, 0.005)):
 def test_detector_is_quiet_on_noise_and_fires_on_a_push():
     config = FTFilterConfig()
     period = 0.002
-    thresholds = calibrate_contact_thresholds(filtered_noise(1000, seed=11), config)
+    thresholds = calibrate_contact_thresholds(filtered_noise(1000, seed=11), config, period)
     np.testing.assert_array_less(config.threshold_sigma * thresholds.std, thresholds.threshold)
     detector = ContactDetector(thresholds, config, period)
     assert not any(detector.step(w) for w in filtered_noise(10_000, seed=12))  # 20 s of noise
@@ -210,10 +212,55 @@ def test_detector_is_quiet_on_noise_and_fires_on_a_push():
     assert flags.index(True) == needed - 1 and all(flags[needed - 1 :])
 
 
+def test_sigma_upper_bound_is_the_99_percent_bound_of_a_sample_deviation():
+    """Against χ² draws: σ̂ / σ falls below 1 / bound(1, n) in 1 % of samples of n."""
+    rng = np.random.default_rng(5)
+    for n in (10, 35, 200):
+        ratio = np.sqrt(rng.chisquare(n - 1, 400_000) / (n - 1))  # σ̂ / σ
+        assert np.quantile(ratio, 0.01) == pytest.approx(1.0 / sigma_upper_bound(1.0, n), rel=0.015)
+
+
+@pytest.mark.parametrize("period", [0.01, 0.002])
+def test_variance_inflation_gives_the_spread_of_a_low_passed_variance(period):
+    """The variance of the sample variance of n low-passed noise samples is 2 σ⁴ / n_eff, with
+    n_eff = n / variance_inflation."""
+    n = 35 if period == 0.01 else 175
+    rng = np.random.default_rng(6)
+    lpf = LowPassFilter(20.0, period, size=4000)
+    lpf.step(rng.standard_normal(4000))
+    for _ in range(200):  # settle: the windows start in steady state
+        lpf.step(rng.standard_normal(4000))
+    windows = np.array([lpf.step(rng.standard_normal(4000)) for _ in range(n)])
+    variances = windows.var(axis=0)
+    sigma2 = variances.mean()
+    n_eff = n / variance_inflation(20.0, period)
+    assert 2 * sigma2**2 / variances.var() == pytest.approx(n_eff, rel=0.12)
+    assert n_eff < n
+
+
+def test_a_short_zeroing_window_gives_no_false_contacts():
+    """The harvest zeroes over 0.35 s at 100 Hz: 35 samples. With k σ̂ from so few, the six axes
+    saw ~5 false contacts a minute on noise alone; with the upper bound σ⁺, none in 15 min."""
+    config, period = FTFilterConfig(), 0.01
+    std = np.array([0.5, 0.5, 0.5, 0.05, 0.05, 0.05])  # 10x the field's noise: the floor is moot
+    onsets = 0
+    for seed in range(30):
+        rng = np.random.default_rng(100 + seed)
+        lpf = LowPassFilter(config.cutoff_hz, period)
+        w = np.array([lpf.step(std * rng.standard_normal(6)) for _ in range(35 + 3000)])
+        thresholds = calibrate_contact_thresholds(w[:35], config, period)
+        detector, previous = ContactDetector(thresholds, config, period), False
+        for sample in w[35:]:
+            contact = detector.step(sample)
+            onsets += contact and not previous
+            previous = contact
+    assert onsets == 0
+
+
 def test_detector_ignores_spikes_and_releases_with_hysteresis():
     config = FTFilterConfig(min_contact_time=0.01, min_release_time=0.05, hysteresis=0.5)
     period = 0.002
-    thresholds = calibrate_contact_thresholds(filtered_noise(1000, seed=14), config)
+    thresholds = calibrate_contact_thresholds(filtered_noise(1000, seed=14), config, period)
     detector = ContactDetector(thresholds, config, period)
     above = thresholds.mean + 1.5 * thresholds.threshold * np.eye(6)[2]
     between = thresholds.mean + 0.75 * thresholds.threshold * np.eye(6)[2]

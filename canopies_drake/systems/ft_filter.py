@@ -27,10 +27,14 @@ whatever it is; a robot zeroes it at start. Over the last ``zero_time`` of the w
 the robot holds still (a measured joint moving more than ``_STILL`` per update restarts the
 window), the filter averages its filtered compensated wrench: the mean is the
 detector's bias (the detector tests |w − mean|, and h_ext is w − mean), the spread sets the
-thresholds, k σ + floor (:func:`canopies_drake.ft_filter.calibrate_contact_thresholds`). Out of
+thresholds, k σ⁺ + floor (:func:`canopies_drake.ft_filter.contact_threshold`). Out of
 contact (and not weighing) the bias then follows the compensated wrench with time constant
 ``config.drift_time_constant``: a sensor's slow drift, and the payload model's pose-dependent
-error as the arm moves. The ``thresholds`` the filter is built with hold until it has zeroed,
+error as the arm moves. And whenever the robot holds still out of contact, each sample whose
+deviation from the bias is below the release threshold joins the noise estimate (its memory
+``drift_time_constant`` too), so σ⁺ tightens from the zeroing window's 35 samples (1.57 σ̂)
+toward σ (1.05 σ̂ after 20 s still): the detector keeps its sensitivity without the false
+contacts a short window gives. The ``thresholds`` the filter is built with hold until it has zeroed,
 and for good if the robot never held still for a window of ``_MIN_ZERO_SAMPLES``.
 
 A tick runs at the sensor rate, so the wrist pose comes from numba forward kinematics
@@ -58,11 +62,13 @@ from canopies_drake.ft_filter import (
     add_point_mass,
     calibrate_contact_thresholds,
     compensate_sample,
+    contact_threshold,
     detector_step,
     external_wrench_sample,
     fit_point_from_torque,
     identify_payload,
     lowpass_step,
+    variance_inflation,
 )
 from canopies_drake.joint_order import NUM_MEASURED, SIDES, arm_slice
 from canopies_drake.scenarios import RobotConfig, Scenario
@@ -80,9 +86,10 @@ __all__ = [
 # The filter's state vector, by offset: the low-pass [x_prev, y_prev] (12), the detector
 # [in contact, count] (2), the payload state (18), the updates left in the warm-up (1), the
 # filtered compensated wrench (6), then the detector's [mean, threshold, release] (3 x 6), the
-# zeroing window's [samples, Σ w, Σ w²] (13) and the last measured joints (19).
+# zeroing window's [samples, Σ w, Σ w²] (13), the last measured joints (19) and the noise
+# estimate [effective samples, their Σ (w − mean)²] (7).
 _LPF0, _DETECTOR0, _PAYLOAD0, _WARMUP, _COMPENSATED0 = 0, 12, 14, 32, 33
-_FIELDS0, _ZERO0, _Q0, _STATE_SIZE = 39, 57, 70, 89
+_FIELDS0, _ZERO0, _Q0, _NOISE0, _STATE_SIZE = 39, 57, 70, 89, 96
 _FIELDS = slice(_FIELDS0, _ZERO0)
 #: A measured joint moving more than this per update [rad or m] is not holding still.
 _STILL = 1e-4
@@ -178,8 +185,10 @@ class WristFTFilter(LeafSystem):
         )
         d = self._detector
         self._detector_fields = np.array([d.thresholds.mean, d.thresholds.threshold, d.release])
-        self._sigma, self._hysteresis = config.threshold_sigma, config.hysteresis
-        self._floor = np.array([config.force_floor] * 3 + [config.torque_floor] * 3)
+        self._config, self._hysteresis = config, config.hysteresis
+        self._inflation = variance_inflation(config.cutoff_hz, period)
+        # The noise estimate's memory [effective samples]: as long as the bias's.
+        self._noise_memory = config.drift_time_constant / period / self._inflation
         initial = np.zeros(_STATE_SIZE)
         # Updates left before detecting; also the default, for contexts never initialized.
         initial[_WARMUP] = self._warmup_samples
@@ -214,6 +223,14 @@ class WristFTFilter(LeafSystem):
         state = context.get_discrete_state(self._state).value()[_PAYLOAD]
         return float(state[14]), state[15:18].copy()
 
+    def detector_thresholds(self, context) -> ContactThresholds:
+        """The detector's calibration at the last update: the bias (mean), the noise estimate
+        σ̂ (std; zeros before zeroing) and the contact threshold, per axis."""
+        state = context.get_discrete_state(self._state).value()
+        fields, noise = state[_FIELDS].reshape(3, 6), state[_NOISE0:_STATE_SIZE]
+        std = np.sqrt(noise[1:] / noise[0]) if noise[0] > 0 else np.zeros(6)
+        return ContactThresholds(fields[0].copy(), std, fields[1].copy())
+
     def _port_payload(self, context) -> tuple[float, np.ndarray]:
         if not self._added.HasValue(context):
             return 0.0, _ZERO3
@@ -239,7 +256,8 @@ class WristFTFilter(LeafSystem):
         state[_COMPENSATED0:_FIELDS0] = compensated
         state[_FIELDS] = self._detector_fields.ravel()
         state[_ZERO0:_Q0] = 0.0
-        state[_Q0:_STATE_SIZE] = self._q.Eval(context)
+        state[_Q0:_NOISE0] = self._q.Eval(context)
+        state[_NOISE0:_STATE_SIZE] = 0.0
         discrete_state.get_mutable_value(self._h)[:] = 0.0
         discrete_state.get_mutable_value(self._contact)[:] = 0.0
 
@@ -299,8 +317,8 @@ class WristFTFilter(LeafSystem):
         """Zeroing and drift (module docstring), from this update's filtered wrench."""
         w = state[_COMPENSATED0:_FIELDS0]
         window = state[_ZERO0:_Q0]
-        still = float(np.max(np.abs(q - state[_Q0:_STATE_SIZE]))) <= _STILL
-        state[_Q0:_STATE_SIZE] = q
+        still = float(np.max(np.abs(q - state[_Q0:_NOISE0]))) <= _STILL
+        state[_Q0:_NOISE0] = q
         if warming:
             if not still:
                 window[:] = 0.0  # restart: the window must be still throughout
@@ -310,17 +328,38 @@ class WristFTFilter(LeafSystem):
                 window[7:13] += w * w
             return
         fields = state[_FIELDS].reshape(3, 6)
+        noise = state[_NOISE0:_STATE_SIZE]
         if window[0] >= _MIN_ZERO_SAMPLES:  # the warm-up just ended on a still window: zero
             n = window[0]
             mean = window[1:7] / n
-            std = np.sqrt(np.maximum(window[7:13] / n - mean * mean, 0.0))
-            fields[0], fields[1] = mean, self._sigma * std + self._floor
-            fields[2] = self._hysteresis * fields[1]
+            variance = np.maximum(window[7:13] / n - mean * mean, 0.0)
+            noise[0] = n / self._inflation
+            noise[1:] = noise[0] * variance
+            fields[0] = mean
+            self._set_thresholds(fields, noise)
             window[:] = 0.0
         elif window[0] > 0:
             window[:] = 0.0  # too short to zero: the given thresholds stay
         elif not busy and self._drift:
             fields[0] += self._drift * (w - fields[0])
+            deviation = w - fields[0]
+            if still and noise[0] > 0 and np.all(np.abs(deviation) < fields[2]):
+                self._refine_noise(fields, noise, deviation)
+
+    def _refine_noise(self, fields, noise, deviation) -> None:
+        """One more still, contact-free sample in the noise estimate (module docstring): the
+        thresholds tighten toward k σ as the estimate firms up."""
+        noise[0] += 1.0 / self._inflation
+        noise[1:] += deviation * deviation / self._inflation
+        if noise[0] > self._noise_memory:  # forget the oldest: a noise that changes is followed
+            noise[1:] *= self._noise_memory / noise[0]
+            noise[0] = self._noise_memory
+        self._set_thresholds(fields, noise)
+
+    def _set_thresholds(self, fields, noise) -> None:
+        std = np.sqrt(noise[1:] / noise[0])
+        fields[1] = contact_threshold(std, noise[0], self._config)
+        fields[2] = self._hysteresis * fields[1]
 
     def _accumulate(self, state, R_WS, wrench) -> None:
         g = R_WS.T @ GRAVITY_W
@@ -515,4 +554,5 @@ def calibrate_contact_detector(
 
     run = _StationRun(scenario, robot, side, q0, make_filter, period)
     run.advance(settle_time + duration)
-    return calibrate_contact_thresholds(run.log("wrench_S_compensated", settle_time), config)
+    window = run.log("wrench_S_compensated", settle_time)
+    return calibrate_contact_thresholds(window, config, period)

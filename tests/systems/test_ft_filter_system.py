@@ -12,7 +12,7 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from canopies_drake.ft_filter import add_point_mass, estimate_added_mass
 from canopies_drake.joint_order import ARM_JOINTS, MEASURED_JOINTS, arm_slice
-from canopies_drake.scenarios import BunchConfig, load_robot_config, load_scenario
+from canopies_drake.scenarios import BunchConfig, FTFilterConfig, load_robot_config, load_scenario
 from canopies_drake.station.robot_sdf import FINGER_STROKE
 from canopies_drake.station.sim_station import home_positions, make_parser, make_simulated_station
 from canopies_drake.station.vineyard import P_PG, bunch_mass_properties
@@ -195,6 +195,31 @@ def test_noise_is_not_contact_and_a_5_newton_push_is_measured_in_world(robot, pa
     rig.set(f"wrench_external_W_{SIDE}", np.zeros(6))  # let go: the arm rings for ~0.3 s
     rig.advance(0.5)
     assert not rig.last("contact", 0.15).any()
+
+
+def test_the_noise_estimate_firms_up_while_the_robot_holds_still(robot, payload, thresholds):
+    """Zeroing weighs the noise over 0.35 s only, so the thresholds start at the estimate's 99 %
+    bound; held still, they tighten toward k σ of the noise the detector sees, and the noise
+    (10x the field's) never reads as contact."""
+    s = scenario()
+    s.station.wrist_ft.force_noise_std, s.station.wrist_ft.torque_noise_std = 0.5, 0.05
+    rig = Rig(robot, payload, thresholds, s)
+    rig.advance(0.6)
+    context = rig.filter.GetMyContextFromRoot(rig.context)
+    zeroed = rig.filter.detector_thresholds(context)
+    rig.advance(20.0)
+    firm = rig.filter.detector_thresholds(context)
+    assert not rig.last("contact", 20.0).any()
+    sigma = rig.last("wrench_S_compensated", 20.0).std(axis=0)  # the noise the detector sees
+    np.testing.assert_allclose(firm.std, sigma, rtol=0.06)
+    config = FTFilterConfig()
+    floor = np.array([config.force_floor] * 3 + [config.torque_floor] * 3)
+    k_sigma = (firm.threshold - floor) / sigma
+    assert np.all(k_sigma < 1.1 * config.threshold_sigma), k_sigma
+    assert np.all(k_sigma > config.threshold_sigma * 0.95), k_sigma
+    # From the zeroing window alone (175 samples at 500 Hz, worth ~35 independent ones) the
+    # bound is ~1.4x as wide, less where that window's σ̂ came out low.
+    assert np.mean((zeroed.threshold - floor) / (firm.threshold - floor)) > 1.2
 
 
 def pose_over_box(robot):
