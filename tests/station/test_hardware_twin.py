@@ -1,13 +1,10 @@
 """The hardware twin: the LCM interface has the station's ports, carries commands and state
-faithfully, drives the simulated robot from another process, and stops it when the link dies."""
+faithfully, drives the simulated robot from another process, and stops it when the link dies.
 
-import os
-import random
-import subprocess
-import sys
-import tempfile
-import time
-from types import SimpleNamespace
+Everything that compares trajectories runs in one process on a ``memq://`` LCM, in simulated
+time, so no load on the machine can change its result; the one test over UDP between two
+processes at real-time rate checks only what holds at any speed. The real-time figures (lag,
+jitter, the watchdog's trip time) are ``bench/lcm_twin.py``'s."""
 
 import numpy as np
 import pytest
@@ -15,11 +12,10 @@ from drake import lcmt_drake_signal, lcmt_force_torque
 from pydrake.lcm import DrakeLcm
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, PortDataType
-from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+from pydrake.systems.primitives import LogVectorOutput
 
-from canopies_drake.config import REPO_ROOT
-from canopies_drake.joint_order import COMMANDED_VELOCITIES, SIDES, arm_slice
-from canopies_drake.scenarios import load_robot_config, load_scenario
+from canopies_drake.joint_order import COMMANDED_VELOCITIES, SIDES
+from canopies_drake.scenarios import load_robot_config
 from canopies_drake.station.hardware import (
     COMMAND_COORDS,
     JOINT_STATE_COORDS,
@@ -29,31 +25,22 @@ from canopies_drake.station.hardware import (
     make_station,
 )
 from canopies_drake.station.lcm_bridge import make_lcm_bridge
-
-PERIOD = 0.01  # the controller's period: command publishing and the watchdog's check
-TIMEOUT = 0.1
-JOINT = arm_slice("left").start + 1  # left_arm_2 in the command layout
-JOINT_Q = arm_slice("left", "measured").start + 1  # ... and in the measured layout
-OMEGA = 0.3  # rad/s
-INPUT_SIZES = {
-    "joint_velocity_command": 18,
-    "head_position_command": 2,
-    "tool_command_left": 2,
-    "tool_command_right": 2,
-    "wrench_external_W_left": 6,
-    "wrench_external_W_right": 6,
-}
-
-
-def scenario():
-    s = load_scenario("home_pose")
-    s.station.wrist_ft.force_noise_std = 0.0
-    s.station.wrist_ft.torque_noise_std = 0.0
-    return s
-
-
-#: The bridge's plant step: a command reaches the robot at the next one.
-STEP = scenario().station.time_step
+from tests.station.twin import (
+    INPUT_SIZES,
+    JOINT_Q,
+    OMEGA,
+    PERIOD,
+    STEP,
+    TIMEOUT,
+    BridgeProcess,
+    Recorder,
+    controller_sources,
+    fit_shift,
+    reference_trajectory,
+    run_controller,
+    scenario,
+    velocity_command,
+)
 
 
 def vector_ports(system) -> dict[tuple[str, str], int]:
@@ -67,26 +54,6 @@ def vector_ports(system) -> dict[tuple[str, str], int]:
             if port.get_data_type() == PortDataType.kVectorValued:
                 ports[kind, port.get_name()] = port.size()
     return ports
-
-
-def velocity_command(omega=OMEGA) -> np.ndarray:
-    command = np.zeros(18)
-    command[JOINT] = omega
-    return command
-
-
-class Recorder:
-    """Decodes every message on some channels of ``lcm`` as it is handled."""
-
-    def __init__(self, lcm, channels: dict[str, type]):
-        self.messages = {c: [] for c in channels}
-        for channel, lcm_type in channels.items():
-            lcm.Subscribe(
-                channel,
-                lambda data, c=channel, t=lcm_type: self.messages[c].append(
-                    (time.perf_counter(), t.decode(data))
-                ),
-            )
 
 
 class FakeRobot:
@@ -251,43 +218,6 @@ def test_watchdog_in_simulated_time():
         np.testing.assert_array_equal(rig.commands()[-1].val, command)
 
 
-def reference_trajectory(duration, omega=OMEGA, settle=0.5, step=0.002):
-    """The command applied straight to the simulated station, after the robot has settled at
-    home as a long-running bridge has: joint positions every ``step`` from the onset."""
-    diagram = make_station(scenario(), load_robot_config())
-    context = diagram.CreateDefaultContext()
-    ports = {
-        n: diagram.GetInputPort(n).FixValue(context, np.zeros(k)) for n, k in INPUT_SIZES.items()
-    }
-    simulator = Simulator(diagram, context)
-    simulator.Initialize()
-    simulator.AdvanceTo(settle)
-    ports["joint_velocity_command"].GetMutableData().set_value(velocity_command(omega))
-    times = np.arange(0.0, duration + 1e-9, step)
-    q = []
-    for t in times:
-        simulator.AdvanceTo(settle + t)
-        q.append(diagram.GetOutputPort("joint_position_measured").Eval(context).copy())
-    return times, np.array(q)
-
-
-def fit_shift(times, q, reference, shifts, skip=0.0):
-    """The shift L (s) that best explains q(t) ≈ q_ref(t − L), and the largest remaining error
-    (rad, all joints) over the samples with t − L >= ``skip``; q_ref holds its first value
-    before 0 (the robot at rest)."""
-    t_ref, q_ref = reference
-    best = (np.nan, np.inf)
-    for shift in shifts:
-        valid = times - shift >= skip
-        expected = np.column_stack(
-            [np.interp(times[valid] - shift, t_ref, q_ref[:, j]) for j in range(q.shape[1])]
-        )
-        error = np.abs(q[valid] - expected).max()
-        if error < best[1]:
-            best = (shift, error)
-    return best
-
-
 def test_closed_loop_over_memq_matches_the_station():
     """The interface and the bridge in one diagram on one memq LCM (no wall clock): the
     trajectory lags the direct one only by the message path, a few ms."""
@@ -381,236 +311,29 @@ def test_bridge_stops_the_robot_without_commands_and_takes_simulated_pushes():
     assert np.linalg.norm(latest_force() - before) == pytest.approx(10.0, rel=0.05)
 
 
-def controller_sources(builder, interface):
-    """Constant sources on every interface input; returns the velocity command's source."""
-    velocity = None
-    for name, size in INPUT_SIZES.items():
-        value = velocity_command() if name == "joint_velocity_command" else np.zeros(size)
-        source = builder.AddNamedSystem(f"{name}_source", ConstantVectorSource(value))
-        builder.Connect(source.get_output_port(), interface.GetInputPort(name))
-        if name == "joint_velocity_command":
-            velocity = source
-    return velocity
+# Two processes over UDP multicast loopback
 
 
-# (b) and (c): two processes over UDP multicast loopback
-
-
-class BridgeProcess:
-    """``python -m canopies_drake.station.lcm_bridge`` on a fresh multicast port and channel
-    prefix, always killed on exit."""
-
-    def __init__(self):
-        rng = random.Random(os.urandom(8))
-        self.url = f"udpm://239.255.76.67:{rng.randint(20000, 60000)}?ttl=0"
-        self.prefix = f"TEST{os.getpid()}_{rng.randint(0, 10**6)}_"
-        self.log = tempfile.TemporaryFile(mode="w+")
-        self.process = None
-
-    def __enter__(self):
-        self.process = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "canopies_drake.station.lcm_bridge",
-                "--scenario",
-                "home_pose",
-                "--set",
-                "station.wrist_ft.force_noise_std=0",
-                "--set",
-                "station.wrist_ft.torque_noise_std=0",
-                "--lcm-url",
-                self.url,
-                "--channel-prefix",
-                self.prefix,
-                "--realtime",
-                "1.0",
-                "--publish-period",
-                str(PERIOD),
-                "--duration",
-                "60",  # a leaked bridge ends by itself
-            ],
-            cwd=REPO_ROOT,
-            stdout=self.log,
-            stderr=subprocess.STDOUT,
-        )
-        return self
-
-    def output(self) -> str:
-        self.log.seek(0)
-        return self.log.read()
-
-    def kill(self) -> None:
-        if self.process.poll() is None:
-            self.process.kill()
-        self.process.wait(timeout=10)
-
-    def __exit__(self, *exc):
-        self.kill()
-        self.log.close()
-
-    def wait_until_steady(self, lcm, channel, timeout=20.0, window=0.5) -> None:
-        """Until the bridge's state stamps have kept pace with the wall clock for ``window``
-        seconds: its first moments (imports, first steps) run behind real time. Skips the test
-        if the bridge runs but cannot keep real time (an overloaded machine measures nothing)."""
-        arrivals = []
-        lcm.Subscribe(
-            channel,
-            lambda data: arrivals.append(
-                (time.perf_counter(), lcmt_drake_signal.decode(data).timestamp * 1e-6)
-            ),
-        )
-        start = time.perf_counter()
-        while time.perf_counter() - start < timeout:
-            assert self.process.poll() is None, f"the bridge exited:\n{self.output()}"
-            lcm.HandleSubscriptions(10)
-            recent = [a for a in arrivals if a[0] > time.perf_counter() - window]
-            if len(recent) >= 0.8 * window / PERIOD:
-                offsets = np.array([w - s for w, s in recent])
-                if np.ptp(offsets) < 0.02:
-                    return
-        last = np.array([a for a in arrivals if a[0] > time.perf_counter() - 2.0])
-        assert len(last) > 1, f"no state from the bridge in {timeout} s:\n{self.output()}"
-        require_real_time(np.ptp(last[:, 1]) / np.ptp(last[:, 0]))
-        raise AssertionError(f"no steady state from the bridge in {timeout} s:\n{self.output()}")
-
-
-def require_real_time(rate: float) -> None:
-    """Skips a real-time comparison the machine could not run: this process fell behind real
-    time, or other work kept every core busy (then the bridge, another process, can fall behind
-    while this one keeps up)."""
-    if rate < 0.95:
-        pytest.skip(f"the machine is too loaded to run the bridge in real time (rate {rate:.2f})")
-    load = os.getloadavg()[0]
-    if load > (os.cpu_count() or 1):
-        pytest.skip(f"the machine is too loaded to run the bridge in real time (load {load:.1f})")
-
-
-def run_controller(bridge, lcm, duration, *, kill_at=None):
-    """A constant velocity command through the interface, at real-time rate 1.0."""
-    builder = DiagramBuilder()
-    interface = builder.AddNamedSystem(
-        "interface",
-        make_hardware_interface(
-            lcm=lcm,
-            bunch_status_size=6,
-            publish_period=PERIOD,
-            watchdog_timeout=TIMEOUT,
-            wait_for_state_timeout=10.0,
-            channel_prefix=bridge.prefix,
-        ),
-    )
-    controller_sources(builder, interface)
-    q_log = LogVectorOutput(interface.GetOutputPort("joint_position_measured"), builder, PERIOD)
-    w_log = LogVectorOutput(interface.GetOutputPort("watchdog_tripped"), builder, PERIOD)
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
-    simulator.set_target_realtime_rate(1.0)
-    simulator.Initialize()
-    simulator.ResetStatistics()  # real-time pacing starts now, not before the wait for state
-    start = time.perf_counter()
-    kill_time = None
-    if kill_at is not None:
-        simulator.AdvanceTo(kill_at)
-        bridge.kill()
-        kill_time = simulator.get_context().get_time()
-    simulator.AdvanceTo(duration)
-    context = simulator.get_context()
-    return SimpleNamespace(
-        times=q_log.FindLog(context).sample_times(),
-        q=q_log.FindLog(context).data().T,
-        tripped=w_log.FindLog(context).data()[0],
-        start=start,
-        wall=time.perf_counter() - start,
-        kill_time=kill_time,
-    )
-
-
-def test_two_processes_over_udp_match_the_station():
-    """The bridge in a subprocess, driven at real-time rate over UDP multicast loopback, moves
-    the arm exactly as the station driven directly does in the robot's clock, and within the
-    message path's lag plus the measured wall-clock jitter in the controller's clock."""
-    duration = 2.0
+def test_two_processes_over_udp_drive_the_robot_and_a_dead_link_stops_it():
+    """The bridge in a subprocess, the interface here at real-time rate: the robot's state
+    arrives, the commanded joint moves the way it is commanded, and once the bridge is killed
+    the watchdog trips and every later command is zero. How fast and how exactly depends on
+    the machine's load, so this asserts neither (bench/lcm_twin.py measures both)."""
     with BridgeProcess() as bridge:
         lcm = DrakeLcm(bridge.url)
-        channels = Channels(bridge.prefix)
-        bridge.wait_until_steady(lcm, channels.joint_state)
-        recorder = Recorder(lcm, {channels.joint_state: lcmt_drake_signal})
-        run = run_controller(bridge, lcm, duration)
-        assert bridge.process.poll() is None, bridge.output()
-    assert not run.tripped.any()
-    assert abs(run.wall - duration) < 0.1
-    reference = reference_trajectory(duration + 0.1)
-
-    # The robot's clock: every state message against the station at the same time since the
-    # command reached it (a shift fitted once), all joints.
-    messages = [(w, m) for w, m in recorder.messages[channels.joint_state] if w >= run.start]
-    stamps = np.array([m.timestamp * 1e-6 for _, m in messages])
-    q_robot = np.array([m.val[:19] for _, m in messages])
-    onset, fidelity = fit_shift(
-        stamps, q_robot, reference, np.arange(stamps[0] - 0.05, stamps[0] + 0.15, 0.0005)
-    )
-
-    # The controller's clock: the interface's output logged every PERIOD. A command reaches the
-    # robot within one bridge step (STEP); the state message is up to one publish period old
-    # when it arrives, waits up to one controller step to be polled and is logged one step
-    # later: STEP + 10 + 10 + 10 ms. Jitter: how far the state's arrival strayed from the robot's
-    # clock (the bridge falling behind real time, or either process being late to poll).
-    offsets = np.array([w - m.timestamp * 1e-6 for w, m in messages])
-    jitter = np.ptp(offsets)
-    path = STEP + 3 * PERIOD
-    n = len(run.times)
-    error = np.abs(run.q - reference[1][::5][:n]).max(axis=0)
-    lag, residual = fit_shift(run.times, run.q, reference, np.arange(0.0, 0.2, 0.0005), 0.05)
-    print(
-        f"\nUDP two processes: {duration} s in {run.wall:.3f} s wall; robot clock: "
-        f"{len(messages)} state messages within {fidelity * 1e3:.3f} mrad of the station; "
-        f"controller clock: lag {lag * 1e3:.1f} ms, max error {error.max() * 1e3:.2f} mrad "
-        f"(bound {OMEGA * (path + jitter) * 1e3 + 1:.2f}), residual after the lag "
-        f"{residual * 1e3:.3f} mrad, arrival jitter {jitter * 1e3:.1f} ms"
-    )
-    # A DrakeLcm subscription holds one message between polls and keeps the newest, so when
-    # two arrive within one controller step the older is never seen: not every stamp shows up.
-    assert len(messages) >= 0.5 * duration / PERIOD
-    assert fidelity < 1e-3
-    require_real_time(np.ptp(stamps) / np.ptp([w for w, _ in messages]))
-    moved = run.q[-1, JOINT_Q] - run.q[0, JOINT_Q]
-    assert error.argmax() == JOINT_Q and moved > 0.9 * OMEGA * duration
-    assert np.delete(error, JOINT_Q).max() < 2e-3
-    assert 0 <= lag <= path + jitter
-    assert error[JOINT_Q] <= OMEGA * (path + jitter) + 1e-3
-
-
-def test_killing_the_bridge_trips_the_watchdog():
-    """With the bridge process killed, the interface commands zero velocity within the watchdog
-    timeout (plus one check period and one publish period)."""
-    with BridgeProcess() as bridge:
-        lcm = DrakeLcm(bridge.url)
-        channels = Channels(bridge.prefix)
-        bridge.wait_until_steady(lcm, channels.joint_state)
-        command_channel = channels.command("joint_velocity_command")
+        command_channel = Channels(bridge.prefix).command("joint_velocity_command")
         recorder = Recorder(lcm, {command_channel: lcmt_drake_signal})
-        kill_at = 0.5
-        run = run_controller(bridge, lcm, 1.0, kill_at=kill_at)
+        run = run_controller(bridge, lcm, 2.0, kill_at=1.0)
         assert bridge.process.poll() is not None
-    times, tripped, kill_time = run.times, run.tripped, run.kill_time
-    assert tripped.any()
-    trip = times[np.argmax(tripped > 0.5)]
-    assert not tripped[times <= kill_time].any()
-    assert tripped[times >= trip].all()
-    commands = [
-        (m.timestamp * 1e-6, np.array(m.val)) for _, m in recorder.messages[command_channel]
-    ]
-    zero_from = next(t for t, v in commands if t > kill_time and not v.any())
-    print(
-        f"\nbridge killed at {kill_time:.3f} s: watchdog output 1 from {trip:.3f} s "
-        f"(+{(trip - kill_time) * 1e3:.0f} ms), first zero command at {zero_from:.3f} s "
-        f"(+{(zero_from - kill_time) * 1e3:.0f} ms)"
-    )
-    assert all(np.array_equal(v, velocity_command()) for t, v in commands if t < kill_time)
-    assert all(not v.any() for t, v in commands if t >= zero_from)
-    # The last state came just before the kill; that the trip waits out the whole timeout after
-    # it is checked in simulated time (test_watchdog_in_simulated_time).
-    bound = TIMEOUT + 2 * PERIOD + 0.02  # timeout + check + publish periods + jitter
-    assert trip - kill_time <= bound
-    assert zero_from - kill_time <= bound
+    before_kill = run.times <= run.kill_time
+    moved = run.q[before_kill][-1, JOINT_Q] - run.q[0, JOINT_Q]
+    assert moved > 0.03 * OMEGA, f"the commanded joint moved {moved:.4f} rad"
+    others = np.delete(run.q[before_kill] - run.q[0], JOINT_Q, axis=1)
+    assert np.abs(others).max() < 0.01  # ... and nothing else did
+    after = run.times > run.kill_time
+    assert run.tripped[after].any()
+    trip = run.times[after][np.argmax(run.tripped[after] > 0.5)]
+    messages = recorder.messages[command_channel]
+    commands = [(m.timestamp * 1e-6, np.array(m.val)) for _, m in messages]
+    assert any(t > trip for t, _ in commands)
+    assert all(not v.any() for t, v in commands if t > trip + PERIOD)
