@@ -170,7 +170,7 @@ class _Kinematic:
 
 
 def _quaternion(R):
-    from canopies_drake.hqp.tasks import rotation_to_quaternion
+    from canopies_drake.spatial import rotation_to_quaternion
 
     return rotation_to_quaternion(R)
 

@@ -20,10 +20,10 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
 
 from canopies_drake.ft_filter import ContactThresholds, PayloadEstimate
-from canopies_drake.hqp.tasks import rotation_to_quaternion
 from canopies_drake.joint_order import COMMANDED_VELOCITIES, MEASURED_JOINTS, SIDES
 from canopies_drake.kinematics import RobotKinematics
 from canopies_drake.scenarios import FTFilterConfig, RobotConfig, Scenario, resolve
+from canopies_drake.spatial import rotation_to_quaternion
 from canopies_drake.station.hardware import make_hardware_interface
 from canopies_drake.station.servos import robot_index_map
 from canopies_drake.station.sim_station import Station, home_positions, make_simulated_station

@@ -56,16 +56,13 @@ import numpy as np
 
 # The scenario's ``ft_filter``; canopies_drake.systems.ft_filter imports it from here too.
 from canopies_drake.scenarios import FTFilterConfig
+from canopies_drake.spatial import skew
 
 #: Gravity in W (m/s²), the station's.
 GRAVITY_W = np.array([0.0, 0.0, -9.81])
 
 
 # --- payload ------------------------------------------------------------------------------------
-
-
-def _skew(p: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
 
 
 def _is_single(R_WS) -> bool:
@@ -91,7 +88,7 @@ def payload_regressor(g_S: np.ndarray) -> np.ndarray:
     """The 6 x 10 rows Y with wrench_S = Y θ, θ = (m, m c, f_bias, τ_bias)."""
     Y = np.zeros((6, 10))
     Y[:3, 0] = g_S
-    Y[3:, 1:4] = -_skew(g_S)
+    Y[3:, 1:4] = -skew(g_S)
     Y[:3, 4:7] = np.eye(3)
     Y[3:, 7:10] = np.eye(3)
     return Y

@@ -31,6 +31,7 @@ from pydrake.multibody.plant import MultibodyPlant
 
 from canopies_drake.joint_order import HEAD_JOINTS, MEASURED_JOINTS
 from canopies_drake.scenarios import RobotConfig
+from canopies_drake.spatial import skew
 from canopies_drake.station.servos import robot_index_map
 from canopies_drake.station.sim_station import make_parser
 
@@ -45,11 +46,6 @@ def integrate_command(q: np.ndarray, qdot: np.ndarray, dt: float) -> np.ndarray:
     q[2] += dt * qdot[1]
     q[3:] += dt * qdot[2:]
     return q
-
-
-def skew(p: np.ndarray) -> np.ndarray:
-    """[p]× such that [p]× a = p × a."""
-    return np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
 
 
 @dataclass

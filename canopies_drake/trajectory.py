@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from canopies_drake.spatial import quaternion_multiply
+
 #: Distances (m) and angles (rad) below this are no motion: they set no duration.
 _NEGLIGIBLE = 1e-12
 
@@ -93,20 +95,6 @@ def _as_unit_quaternion(name: str, q) -> np.ndarray:
     if norm < 1e-9:
         raise ValueError(f"{name} must be a nonzero quaternion [w, x, y, z], got {q!r}")
     return q / norm
-
-
-def _quaternion_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a ∗ b of quaternions [w, x, y, z]."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
-    )
 
 
 class TrapezoidalProfile:
@@ -192,7 +180,7 @@ class PoseSegment:
         self.delta_p = goal_p - self.start_p
         self.distance = float(np.linalg.norm(self.delta_p))
         w, x, y, z = self.start_quat
-        q_rel = _quaternion_multiply(goal_quat, np.array([w, -x, -y, -z]))
+        q_rel = quaternion_multiply(goal_quat, np.array([w, -x, -y, -z]))
         if q_rel[0] < 0.0:
             q_rel = -q_rel
         sin_half = float(np.linalg.norm(q_rel[1:]))
@@ -233,7 +221,7 @@ class PoseSegment:
     def _orientation(self, s: float) -> np.ndarray:
         half = 0.5 * s * self.angle
         q = np.concatenate(([math.cos(half)], math.sin(half) * self.axis))
-        q = _quaternion_multiply(q, self.start_quat)
+        q = quaternion_multiply(q, self.start_quat)
         return q / math.sqrt(q @ q)
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -53,6 +53,7 @@ import numpy as np
 
 from canopies_drake.hqp.rows import Rows, Task
 from canopies_drake.joint_order import NUM_COMMANDED, SIDES, arm_slice
+from canopies_drake.spatial import orientation_error_nb
 
 _IDENTITY_QUATERNION = np.array([1.0, 0.0, 0.0, 0.0])
 
@@ -258,54 +259,6 @@ def _admittance_rows(
         rho = np.empty(6)
         for r in range(3):
             rho[r] = p_d[r] - p[r]
-        rho[3:] = _orientation_error(q_d, R)
+        rho[3:] = orientation_error_nb(q_d, R)
         for r in range(6):
             b[r] += K_m[r] * a_d[r] + K_d[r] * v_d[r] + K_p[r] * rho[r]
-
-
-@numba.njit(cache=True)
-def _orientation_error(q_d, R):
-    """vec(o_d ∗ o⁻¹), the short way round (:func:`canopies_drake.hqp.tasks.orientation_error`)."""
-    t = R[0, 0] + R[1, 1] + R[2, 2]
-    if t > 0:
-        s = 2.0 * math.sqrt(1.0 + t)
-        w, x, y, z = (
-            0.25 * s,
-            (R[2, 1] - R[1, 2]) / s,
-            (R[0, 2] - R[2, 0]) / s,
-            (R[1, 0] - R[0, 1]) / s,
-        )
-    elif R[0, 0] >= R[1, 1] and R[0, 0] >= R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        w, x, y, z = (
-            (R[2, 1] - R[1, 2]) / s,
-            0.25 * s,
-            (R[0, 1] + R[1, 0]) / s,
-            (R[0, 2] + R[2, 0]) / s,
-        )
-    elif R[1, 1] >= R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        w, x, y, z = (
-            (R[0, 2] - R[2, 0]) / s,
-            (R[0, 1] + R[1, 0]) / s,
-            0.25 * s,
-            (R[1, 2] + R[2, 1]) / s,
-        )
-    else:
-        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        w, x, y, z = (
-            (R[1, 0] - R[0, 1]) / s,
-            (R[0, 2] + R[2, 0]) / s,
-            (R[1, 2] + R[2, 1]) / s,
-            0.25 * s,
-        )
-    # e = q_d ∗ conj(o)
-    aw, ax, ay, az = q_d[0], q_d[1], q_d[2], q_d[3]
-    ew = aw * w + ax * x + ay * y + az * z
-    ex = -aw * x + ax * w - ay * z + az * y
-    ey = -aw * y + ax * z + ay * w - az * x
-    ez = -aw * z - ax * y + ay * x + az * w
-    out = np.empty(3)
-    sign = 1.0 if ew >= 0 else -1.0
-    out[0], out[1], out[2] = sign * ex, sign * ey, sign * ez
-    return out

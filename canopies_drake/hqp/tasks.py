@@ -45,6 +45,7 @@ from canopies_drake.hqp.rows import (
     TaskInputs,
 )
 from canopies_drake.joint_order import NUM_COMMANDED
+from canopies_drake.spatial import skew_batch
 
 __all__ = [
     "COMMAND_TO_MEASURED",
@@ -59,49 +60,7 @@ __all__ = [
     "TaskInputs",
     "ToolSpeedLimit",
     "VirtualWalls",
-    "orientation_error",
-    "quaternion_multiply",
-    "rotation_to_quaternion",
 ]
-
-
-# Quaternion helpers on Python floats: for 4-vectors that is several times faster than numpy.
-def quaternion_multiply(a, b) -> tuple[float, float, float, float]:
-    """Hamilton product a ∗ b of quaternions [w, x, y, z]."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
-def rotation_to_quaternion(R) -> np.ndarray:
-    """[w, x, y, z] of rotation matrix R, with w >= 0 (Shepperd's method)."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R).tolist()
-    t = r00 + r11 + r22
-    if t > 0:
-        s = 2.0 * math.sqrt(1.0 + t)
-        q = (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
-    elif r00 >= r11 and r00 >= r22:
-        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
-        q = ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
-    elif r11 >= r22:
-        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
-        q = ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
-    else:
-        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
-        q = ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
-    return np.array(q) if q[0] >= 0 else -np.array(q)
-
-
-def orientation_error(q_desired, R_actual) -> np.ndarray:
-    """vec(o_d ∗ o⁻¹) (Eq. 24), the short way round: ≈ (θ/2)·axis in W for small errors."""
-    w, x, y, z = rotation_to_quaternion(R_actual).tolist()
-    e = quaternion_multiply(np.asarray(q_desired, float).tolist(), (w, -x, -y, -z))
-    return np.array(e[1:]) if e[0] >= 0 else -np.array(e[1:])
 
 
 def _barrier_bound(
@@ -271,7 +230,7 @@ class SelfCollisions(Task):
                 q = P[idx]
                 closest = F.p_W + np.clip((q - F.p_W) @ F.R_W, -half, half) @ F.R_W.T
                 # The box point at `closest` moves with F: J_v − [r]× J_ω.
-                Jc = F.J_W[None, :3] - _skew_batch(closest - F.p_W) @ F.J_W[3:]
+                Jc = F.J_W[None, :3] - skew_batch(closest - F.p_W) @ F.J_W[3:]
                 d = q - closest
                 norm = np.sqrt((d * d).sum(1))
                 nb = d / np.maximum(norm, 1e-9)[:, None]
@@ -311,13 +270,6 @@ def _segment_distance_rows(P, J, i, a, b, A, dist):
                 + n1 * (Ji[1, c] - (1 - t) * Ja[1, c] - t * Jb[1, c])
                 + n2 * (Ji[2, c] - (1 - t) * Ja[2, c] - t * Jb[2, c])
             )
-
-
-def _skew_batch(r: np.ndarray) -> np.ndarray:
-    S = np.zeros((len(r), 3, 3))
-    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -r[:, 2], r[:, 1], -r[:, 0]
-    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = r[:, 2], -r[:, 1], r[:, 0]
-    return S
 
 
 class Posture(Task):

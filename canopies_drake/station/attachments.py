@@ -27,8 +27,6 @@ The human operator's hand pushes on each tool through ``wrench_external_W_{side}
 
 from __future__ import annotations
 
-import math
-
 import numba
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -38,6 +36,13 @@ from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlan
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from canopies_drake.joint_order import SIDES
+from canopies_drake.spatial import (
+    cross3_nb,
+    mm3_nb,
+    mv3_nb,
+    quaternion_to_rotation_nb,
+    rotation_vector_nb,
+)
 from canopies_drake.station.robot_sdf import CUTTER_STROKE, FINGER_STROKE
 from canopies_drake.station.vineyard import P_PG, BunchHandle, bunch_mass_properties
 
@@ -261,66 +266,13 @@ class BunchAttachments(LeafSystem):
 
 
 @numba.njit(cache=True)
-def _quaternion_matrix(q) -> np.ndarray:
-    """R of the quaternion q = (w, x, y, z), normalised first (Drake's formula)."""
-    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    w, x, y, z = q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm
-    s = 2.0 / (w * w + x * x + y * y + z * z)
-    sx, sy, sz = s * x, s * y, s * z
-    swx, swy, swz = sx * w, sy * w, sz * w
-    sxx, sxy, sxz = sx * x, sy * x, sz * x
-    syy, syz, szz = sy * y, sz * y, sz * z
-    R = np.empty((3, 3))
-    R[0, 0], R[0, 1], R[0, 2] = 1.0 - syy - szz, sxy - swz, sxz + swy
-    R[1, 0], R[1, 1], R[1, 2] = sxy + swz, 1.0 - sxx - szz, syz - swx
-    R[2, 0], R[2, 1], R[2, 2] = sxz - swy, syz + swx, 1.0 - sxx - syy
-    return R
-
-
-@numba.njit(cache=True)
-def _mv(A, b) -> np.ndarray:
-    """A b for 3 x 3 A (numba's @ would need SciPy's BLAS)."""
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = A[i, 0] * b[0] + A[i, 1] * b[1] + A[i, 2] * b[2]
-    return out
-
-
-@numba.njit(cache=True)
-def _mm(A, B) -> np.ndarray:
-    """A B for 3 x 3 matrices."""
-    out = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
-    return out
-
-
-@numba.njit(cache=True)
-def _cross(a, b) -> np.ndarray:
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
-
-
-@numba.njit(cache=True)
-def _rotation_vector(R) -> np.ndarray:
-    """Axis times angle (rad) of rotation matrix R; exact below π, well defined near 0."""
-    w = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    s = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-    if s < 1e-9:
-        return w
-    return w * (math.atan2(s, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)) / s)
-
-
-@numba.njit(cache=True)
 def _bunch_kinematics(x, iq, iv, p_PC):
     """(R_WP, p_WC, ω_WP, v_WC): the bunch's orientation and its centre of mass C's position
     and velocity, from the plant state x (free body: q = [w x y z, p_W], v = [ω_W, v_W])."""
-    R_WP = _quaternion_matrix(x[iq : iq + 4])
+    R_WP = quaternion_to_rotation_nb(x[iq : iq + 4])
     w_WP = x[iv : iv + 3]
-    p_PC_W = _mv(R_WP, p_PC)
-    return R_WP, x[iq + 4 : iq + 7] + p_PC_W, w_WP, x[iv + 3 : iv + 6] + _cross(w_WP, p_PC_W)
+    p_PC_W = mv3_nb(R_WP, p_PC)
+    return R_WP, x[iq + 4 : iq + 7] + p_PC_W, w_WP, x[iv + 3 : iv + 6] + cross3_nb(w_WP, p_PC_W)
 
 
 @numba.njit(cache=True)
@@ -343,7 +295,7 @@ def _vine_wrench(x, iq, iv, p_PC, p_WP_anchor, gains, step):
     kp, kd, kr, cr = gains
     R_WP, p_WC, w_WP, v_WC = _bunch_kinematics(x, iq, iv, p_PC)
     F = np.empty(6)
-    F[:3] = _spring_damper(_rotation_vector(R_WP), w_WP, kr, cr, step, False)
+    F[:3] = _spring_damper(rotation_vector_nb(R_WP), w_WP, kr, cr, step, False)
     F[3:] = _spring_damper(p_WC - (p_WP_anchor + p_PC), v_WC, kp, kd, step, True)
     return F
 
@@ -356,20 +308,20 @@ def _grasp_wrench(x, iq, iv, p_PC, quat_TP, R_WB, p_WB, w_WB, v_WB, R_BT, p_BT, 
     uniform (the bunch is light against the arm)."""
     kp, kd, kr, cr = gains
     R_WP, p_WC, w_WP, v_WC = _bunch_kinematics(x, iq, iv, p_PC)
-    R_WT = _mm(R_WB, R_BT)
-    p_WT = p_WB + _mv(R_WB, p_BT)
-    R_WP_des = _mm(R_WT, _quaternion_matrix(quat_TP))
-    p_WC_des = p_WT + _mv(R_WP_des, p_PC - P_PG)
-    v_W_des = v_WB + _cross(w_WB, p_WC_des - p_WB)
+    R_WT = mm3_nb(R_WB, R_BT)
+    p_WT = p_WB + mv3_nb(R_WB, p_BT)
+    R_WP_des = mm3_nb(R_WT, quaternion_to_rotation_nb(quat_TP))
+    p_WC_des = p_WT + mv3_nb(R_WP_des, p_PC - P_PG)
+    v_W_des = v_WB + cross3_nb(w_WB, p_WC_des - p_WB)
     F = np.empty(6)
-    rotation = _rotation_vector(_mm(R_WP, R_WP_des.T))
+    rotation = rotation_vector_nb(mm3_nb(R_WP, R_WP_des.T))
     F[:3] = _spring_damper(rotation, w_WP - w_WB, kr, cr, step, False)
     F[3:] = _spring_damper(p_WC - p_WC_des, v_WC - v_W_des, kp, kd, step, True)
-    return F, _mv(R_WB.T, p_WC - p_WB)
+    return F, mv3_nb(R_WB.T, p_WC - p_WB)
 
 
 def _matrix(wxyz) -> np.ndarray:
-    return _quaternion_matrix(np.asarray(wxyz, float))
+    return quaternion_to_rotation_nb(np.asarray(wxyz, float))
 
 
 def _applied(body_index, p_BoBq_B) -> ExternallyAppliedSpatialForce:

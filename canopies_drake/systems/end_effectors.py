@@ -27,9 +27,9 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from canopies_drake.hqp.tasks import rotation_to_quaternion
 from canopies_drake.joint_order import MEASURED_JOINTS, SIDES
 from canopies_drake.scenarios import RobotConfig
+from canopies_drake.spatial import rotation_to_quaternion
 from canopies_drake.station.servos import robot_index_map
 from canopies_drake.station.sim_station import make_parser
 

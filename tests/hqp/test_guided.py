@@ -8,10 +8,11 @@ import pytest
 from canopies_drake.hqp.controller import HQPController
 from canopies_drake.hqp.hierarchy import build_hierarchy, command_limits, load_hierarchy_config
 from canopies_drake.hqp.solver import HierarchicalQP
-from canopies_drake.hqp.tasks import EndEffectorReference, TaskInputs, rotation_to_quaternion
+from canopies_drake.hqp.tasks import EndEffectorReference, TaskInputs
 from canopies_drake.kinematics import RobotKinematics, integrate_command
 from canopies_drake.safety_audit import SafetyAudit
 from canopies_drake.scenarios import load_controller_config, load_robot_config
+from canopies_drake.spatial import rotation_to_quaternion
 from canopies_drake.station.sim_station import home_positions
 
 SIDES = ("left", "right")

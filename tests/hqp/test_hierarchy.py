@@ -37,7 +37,8 @@ def test_figure_hierarchies_build_with_their_levels(setup, name):
     h = build_hierarchy(load_hierarchy_config(name), robot, controller, kin.point_names, home[3:])
     assert [[t.name for t in level] for level in h.tasks] == FIGURES[name]
     state = kin.compute(home)
-    from canopies_drake.hqp.tasks import EndEffectorReference, rotation_to_quaternion
+    from canopies_drake.hqp.tasks import EndEffectorReference
+    from canopies_drake.spatial import rotation_to_quaternion
 
     refs = {
         s: EndEffectorReference(

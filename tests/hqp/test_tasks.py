@@ -13,13 +13,12 @@ from canopies_drake.hqp.tasks import (
     Posture,
     SelfCollisions,
     TaskInputs,
-    orientation_error,
-    rotation_to_quaternion,
 )
 from canopies_drake.joint_order import MEASURED_JOINTS, arm_slice
 from canopies_drake.kinematics import RobotKinematics
 from canopies_drake.kinematics import integrate_command as advance
 from canopies_drake.scenarios import ObstacleConfig, load_controller_config, load_robot_config
+from canopies_drake.spatial import orientation_error, rotation_to_quaternion
 from canopies_drake.station.sim_station import home_positions
 
 DT = 1e-6
@@ -208,21 +207,6 @@ def test_admittance_moves_the_tool_the_way_it_is_pushed(robot, kin):
         K_m, K_d, _ = task.gains["right"]
         assert v[1] == pytest.approx(10.0 / (K_m[1] / task.period + K_d[1]), rel=1e-6)
     assert isinstance(task, Admittance)
-
-
-def test_compiled_orientation_error_matches_the_reference():
-    from pydrake.math import RollPitchYaw, RotationMatrix
-
-    from canopies_drake.hqp.admittance import _orientation_error
-
-    rng = np.random.default_rng(5)
-    for _ in range(200):
-        R = RotationMatrix(RollPitchYaw(rng.uniform(-3, 3, 3))).matrix()
-        q_d = rng.normal(size=4)
-        q_d /= np.linalg.norm(q_d)
-        np.testing.assert_allclose(
-            _orientation_error(q_d, R), orientation_error(q_d, R), atol=1e-12
-        )
 
 
 def test_posture_turns_the_base_back_to_its_parked_heading():
