@@ -5,13 +5,21 @@ rejected). Before Drake builds the dataclass, the raw YAML is checked against th
 that a mistake is reported as ``<file>: <key.path>: expected <form>, got <value>`` rather than as
 a bare conversion error. After loading, every dataclass that defines ``validate()`` is asked to
 check its semantics (limits ordered, sizes right); it raises ``ValueError`` naming the key
-relative to itself and this module prefixes the file and the path.
+relative to itself and this module prefixes the file and the path (or, when the ``--set``
+overrides made the config invalid, the ``--set`` argument at fault).
+
+A number in a config is finite: NaN and ±inf are refused where the YAML is read, except in the
+fields a dataclass names in its class attribute ``INFINITE_OK`` (a joint without a limit). A
+``--set`` value is read with YAML 1.2's floats (``1e9``, ``1E-9``), as Drake's loader reads
+them; PyYAML's YAML 1.1 takes them for strings, and so does this module in a file, where such a
+number is refused with one line (the campaign spec's hint depends on it).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from pathlib import Path
@@ -25,6 +33,23 @@ CONFIGS_DIR = REPO_ROOT / "configs"
 
 class ConfigError(ValueError):
     """A config file or override is missing, malformed or inconsistent."""
+
+
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader with YAML 1.2's floats: ``1e9`` and ``1E-9`` are numbers."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def parse_yaml(text: str):
+    """The data of YAML ``text`` (a ``--set`` value) with Drake's loader's numbers: ``1e9`` is
+    a float. Raises yaml.YAMLError."""
+    return yaml.load(text, Loader=_Loader)  # a SafeLoader: plain data only
 
 
 def _describe(tp) -> str:
@@ -43,8 +68,9 @@ def _describe(tp) -> str:
     )
 
 
-def _check(tp, value, path: str) -> None:
-    """Raises ConfigError if raw YAML ``value`` cannot be read as type ``tp``."""
+def _check(tp, value, path: str, infinite_ok: bool = False) -> None:
+    """Raises ConfigError if raw YAML ``value`` cannot be read as type ``tp`` (a number: a
+    finite one, or ±inf too with ``infinite_ok``)."""
     where = path or "(top level)"
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
@@ -60,14 +86,14 @@ def _check(tp, value, path: str) -> None:
             if key not in hints:
                 known = ", ".join(hints)
                 raise ConfigError(f"{_join(path, key)}: unknown key (known keys: {known})")
-            _check(hints[key], item, _join(path, key))
+            _check(hints[key], item, _join(path, key), key in getattr(tp, "INFINITE_OK", ()))
         return
     if origin in (list, tuple):
         if not isinstance(value, list):
             raise ConfigError(f"{where}: expected {_describe(tp)}, got {value!r}")
         (inner, *_) = typing.get_args(tp)
         for i, item in enumerate(value):
-            _check(inner, item, f"{where}[{i}]")
+            _check(inner, item, f"{where}[{i}]", infinite_ok)
         return
     if origin is dict:
         if not isinstance(value, dict):
@@ -84,6 +110,14 @@ def _check(tp, value, path: str) -> None:
     }.get(tp, True)
     if not ok:
         raise ConfigError(f"{where}: expected {_describe(tp)}, got {value!r}")
+    if tp is float and not _finite_number(value, infinite_ok):
+        raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+
+
+def _finite_number(value, infinite_ok: bool) -> bool:
+    if isinstance(value, int):
+        return abs(value) <= 1e308  # an int beyond a float's range is no float
+    return math.isfinite(value) or (infinite_ok and math.isinf(value))
 
 
 def _join(path: str, key: str) -> str:
@@ -109,7 +143,8 @@ def load_typed(schema, filename: str | Path, *, defaults=None, overrides: list[s
     """Loads ``filename`` (then each ``key.path=value`` override) into dataclass ``schema``.
 
     Returns the validated dataclass. Raises ConfigError naming the file and the key on a missing
-    file, invalid YAML, an unknown key, a wrong type, or a failed ``validate()``.
+    file, invalid YAML, an unknown key, a wrong type, or a failed ``validate()``; an override
+    that makes the config invalid is named instead of the file (:func:`_blame`).
     """
     filename = Path(filename)
     if not filename.is_file():
@@ -125,27 +160,50 @@ def load_typed(schema, filename: str | Path, *, defaults=None, overrides: list[s
         )
     except (ConfigError, RuntimeError, TypeError, ValueError, AssertionError) as e:
         raise ConfigError(f"{filename}: {e}") from None
+    results = [result]
     for override in overrides:
-        result = apply_override(schema, result, override, source=str(filename))
+        results.append(apply_override(schema, results[-1], override, source=str(filename)))
     try:
-        _validate(result, "")
+        _validate(results[-1], "")
     except ConfigError as e:
-        raise ConfigError(f"{filename}: {e}") from None
-    return result
+        raise ConfigError(_blame(e, results, overrides, filename)) from None
+    return results[-1]
+
+
+def _blame(error: ConfigError, results: list, overrides, filename: Path) -> str:
+    """``error`` of the final config, prefixed with its cause: the file if the file alone has
+    that error, else the first override after which it appears (``results[k]`` is the config
+    after ``k`` overrides). Only called on failure: it validates the configs before."""
+    culprit = next(
+        (k for k, result in enumerate(results[:-1]) if _error_of(result) == str(error)),
+        len(results) - 1,
+    )
+    if culprit == 0:
+        return f"{filename}: {error}"
+    key = overrides[culprit - 1].partition("=")[0].strip()
+    return f"--set {key} (over {filename}): {error}"
+
+
+def _error_of(config) -> str | None:
+    try:
+        _validate(config, "")
+    except ConfigError as e:
+        return str(e)
+    return None
 
 
 def apply_override(schema, base, override: str, source: str = "--set"):
     """Applies one ``dotted.key=value`` override (value in YAML syntax) to ``base``."""
     key, sep, text = override.partition("=")
-    if not sep or not key.strip():
+    parts = key.strip().split(".")
+    if not sep or not all(parts):
         raise ConfigError(f"--set {override!r}: expected key.path=value")
     try:
-        value = yaml.safe_load(text)
+        value = parse_yaml(text)
     except yaml.YAMLError as e:
         raise ConfigError(f"--set {key}: value is not valid YAML: {e}") from None
     data: dict = {}
     node = data
-    parts = key.strip().split(".")
     for part in parts[:-1]:
         node = node.setdefault(part, {})
     node[parts[-1]] = value

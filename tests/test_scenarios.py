@@ -99,13 +99,14 @@ def _bad_values():
 
 
 @pytest.mark.parametrize(("path", "value"), list(_bad_values()), ids=str)
-def test_a_bad_value_is_one_line_naming_the_file_and_key(path, value):
+def test_a_bad_value_is_one_line_naming_the_override_and_key(path, value):
     with pytest.raises(ConfigError) as e:
         load_scenario(HARVEST, [f"{path}={value}"])
     message = str(e.value)
     parent, name = path.rsplit(".", 1)
     assert "\n" not in message
-    assert message.startswith(str(scenario_path(HARVEST)))
+    # The --set argument is named, not the scenario file it applies over.
+    assert message.startswith(f"--set {path} (over {scenario_path(HARVEST)}): "), message
     # The camera ranges are checked together: "...head.clipping_near, depth_min, ...: expected".
     assert f" {parent}." in message and name in message.split(": expected")[0], message
     assert "expected" in message and "got" in message, message
