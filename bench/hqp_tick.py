@@ -31,9 +31,9 @@ from canopies_drake.hqp.hierarchy import build_hierarchy, command_limits, load_h
 from canopies_drake.hqp.solver import HierarchicalQP
 from canopies_drake.hqp.tasks import EndEffectorReference, TaskInputs
 from canopies_drake.kinematics import RobotKinematics, integrate_command
+from canopies_drake.robot_model import home_positions
 from canopies_drake.scenarios import load_controller_config, load_robot_config
 from canopies_drake.spatial import rotation_to_quaternion
-from canopies_drake.station.sim_station import home_positions
 
 
 def circle_references(start, t):

@@ -22,11 +22,11 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Ve
 from canopies_drake.ft_filter import ContactThresholds, PayloadEstimate
 from canopies_drake.joint_order import COMMANDED_VELOCITIES, MEASURED_JOINTS, SIDES
 from canopies_drake.kinematics import RobotKinematics
+from canopies_drake.robot_model import home_positions, robot_index_map, robot_model
 from canopies_drake.scenarios import FTFilterConfig, RobotConfig, Scenario, resolve
 from canopies_drake.spatial import rotation_to_quaternion
 from canopies_drake.station.hardware import make_hardware_interface
-from canopies_drake.station.servos import robot_index_map
-from canopies_drake.station.sim_station import Station, home_positions, make_simulated_station
+from canopies_drake.station.sim_station import Station, make_simulated_station
 from canopies_drake.station.vineyard import P_PG
 from canopies_drake.systems.end_effectors import EndEffectorPoses
 from canopies_drake.systems.ft_filter import WristFTFilter
@@ -204,8 +204,8 @@ def build_harvest_diagram(
     robot, controller = resolve(scenario)
     bunches = scenario.vineyard.layout()  # the listed and the seeded random ones
     builder = DiagramBuilder()
-    robot_plant = RobotKinematics(robot).plant  # the robot alone: payload, head aim
-    robot_instance = robot_plant.GetModelInstanceByName("canopies_robot")
+    model = robot_model(robot)  # the robot alone: payload, head aim
+    robot_plant, robot_instance = model.plant, model.instance
     if hardware:
         if scenario.perception != "scripted":
             raise ValueError(

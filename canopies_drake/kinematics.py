@@ -1,6 +1,7 @@
 """Robot kinematics in command coordinates, computed once per control tick with Drake.
 
-:class:`RobotKinematics` owns a MultibodyPlant of the robot alone (no diagram) and turns the 19
+:class:`RobotKinematics` reads the shared MultibodyPlant of the robot alone
+(:mod:`canopies_drake.robot_model`, no diagram) and turns the 19
 measured joint positions into a :class:`KinematicState`: plain numpy poses and Jacobians that
 the tasks in :mod:`canopies_drake.hqp.tasks` consume without knowing Drake.
 
@@ -27,13 +28,11 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from pydrake.multibody.plant import MultibodyPlant
 
 from canopies_drake.joint_order import HEAD_JOINTS, MEASURED_JOINTS
+from canopies_drake.robot_model import robot_model
 from canopies_drake.scenarios import RobotConfig
 from canopies_drake.spatial import skew
-from canopies_drake.station.servos import robot_index_map
-from canopies_drake.station.sim_station import make_parser
 
 
 def integrate_command(q: np.ndarray, qdot: np.ndarray, dt: float) -> np.ndarray:
@@ -103,13 +102,12 @@ class RobotKinematics:
     """
 
     def __init__(self, robot: RobotConfig, frames: tuple[str, ...] = ("left_tcp", "right_tcp")):
-        plant = MultibodyPlant(0.0)
-        (self._instance,) = make_parser(plant).AddModels(url=robot.model_url)
-        plant.Finalize()
+        model = robot_model(robot)
+        plant, self._instance = model.plant, model.instance
         self.plant = plant
         self._context = plant.CreateDefaultContext()
-        self._iq, _ = robot_index_map(plant, self._instance, MEASURED_JOINTS)
-        self._ih, _ = robot_index_map(plant, self._instance, HEAD_JOINTS)
+        self._iq, _ = model.index_map(MEASURED_JOINTS)
+        self._ih, _ = model.index_map(HEAD_JOINTS)
         wall_frames = tuple(w.frame for w in robot.safety.walls)
         box_frames = tuple(o.frame for o in robot.safety.obstacles if o.kind == "box")
         self._frame_names = tuple(dict.fromkeys(frames + wall_frames + box_frames))

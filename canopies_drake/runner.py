@@ -37,9 +37,10 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Ve
 
 from canopies_drake.config import CONFIGS_DIR, to_yaml
 from canopies_drake.joint_order import COMMANDED_VELOCITIES, HEAD_JOINTS, MEASURED_JOINTS, SIDES
+from canopies_drake.robot_model import home_positions
 from canopies_drake.run_folder import RunFolder
 from canopies_drake.scenarios import Scenario, resolve
-from canopies_drake.station.sim_station import Station, home_positions, make_simulated_station
+from canopies_drake.station.sim_station import Station, make_simulated_station
 
 #: Column names of the logged signals that have them.
 COLUMN_NAMES = {

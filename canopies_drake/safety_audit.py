@@ -17,12 +17,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.multibody.plant import MultibodyPlant
 
 from canopies_drake.joint_order import HEAD_JOINTS, MEASURED_JOINTS
+from canopies_drake.robot_model import robot_model
 from canopies_drake.scenarios import ControllerConfig, RobotConfig
-from canopies_drake.station.servos import robot_index_map
-from canopies_drake.station.sim_station import make_parser
 
 
 @dataclass
@@ -44,12 +42,11 @@ class SafetyAudit:
     at any measured configuration (19) and head (2)."""
 
     def __init__(self, robot: RobotConfig, controller: ControllerConfig):
-        plant = MultibodyPlant(0.0)
-        (self._instance,) = make_parser(plant).AddModels(url=robot.model_url)
-        plant.Finalize()
+        model = robot_model(robot)
+        plant, self._instance = model.plant, model.instance
         self._plant, self._context = plant, plant.CreateDefaultContext()
-        self._iq, _ = robot_index_map(plant, self._instance, MEASURED_JOINTS)
-        self._ih, _ = robot_index_map(plant, self._instance, HEAD_JOINTS)
+        self._iq, _ = model.index_map(MEASURED_JOINTS)
+        self._ih, _ = model.index_map(HEAD_JOINTS)
         self._q = plant.GetPositions(self._context, self._instance)
         safety = robot.safety
         frame_names = sorted(

@@ -168,8 +168,8 @@ def test_velocities_are_normalized_against_the_enforced_limits(semi):
 
 
 def test_cbf_by_task_matches_the_controller_rows_and_the_summary(semi):
+    from canopies_drake.robot_model import home_positions
     from canopies_drake.scenarios import load_scenario, resolve
-    from canopies_drake.station.sim_station import home_positions
     from canopies_drake.systems.hqp_controller import HQPControllerSystem
 
     cbf = an.cbf_by_task(semi)

@@ -6,9 +6,9 @@ import numpy as np
 from canopies_drake.hqp.hierarchy import build_hierarchy, load_hierarchy_config
 from canopies_drake.hqp.tasks import TaskInputs
 from canopies_drake.kinematics import RobotKinematics
+from canopies_drake.robot_model import home_positions
 from canopies_drake.safety_audit import SafetyAudit
 from canopies_drake.scenarios import load_controller_config, load_robot_config
-from canopies_drake.station.sim_station import home_positions
 
 
 def test_the_audit_matches_the_controller_cbf_values_at_random_poses():

@@ -87,7 +87,6 @@ import numpy as np
 from drake import lcmt_drake_signal, lcmt_force_torque
 from pydrake.common.value import AbstractValue
 from pydrake.lcm import DrakeLcm, DrakeLcmInterface
-from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
 from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer, Multiplexer
@@ -100,6 +99,7 @@ from canopies_drake.joint_order import (
     NUM_MEASURED,
     SIDES,
 )
+from canopies_drake.robot_model import robot_model
 
 DEFAULT_CHANNEL_PREFIX = "CANOPIES_"
 
@@ -536,13 +536,13 @@ def make_station(
     :func:`make_hardware_interface`. Callers that need the plant's handles use
     :func:`canopies_drake.station.sim_station.make_simulated_station` directly.
     """
-    from canopies_drake.station.sim_station import make_parser, make_simulated_station
+    from canopies_drake.station.sim_station import make_simulated_station
 
     if not hardware:
         return make_simulated_station(scenario, robot).diagram
-    plant = MultibodyPlant(0.0)
-    (instance,) = make_parser(plant).AddModels(url=robot.model_url)
-    plant.Finalize()
+    model = robot_model(robot)
     interface_options.setdefault("bunch_status_size", 2 * len(scenario.vineyard.layout()))
-    interface_options.setdefault("robot_state_size", plant.num_multibody_states(instance))
+    interface_options.setdefault(
+        "robot_state_size", model.plant.num_multibody_states(model.instance)
+    )
     return make_hardware_interface(lcm_url, lcm=lcm, **interface_options)

@@ -32,26 +32,8 @@ from canopies_drake.joint_order import (
     SIDES,
     TOOL_JOINTS,
 )
+from canopies_drake.robot_model import robot_index_map
 from canopies_drake.station.robot_sdf import CUTTER_STROKE, FINGER_STROKE
-
-
-def robot_index_map(plant: MultibodyPlant, robot_instance, names) -> tuple[np.ndarray, np.ndarray]:
-    """Indices of the named single-DOF joints in the robot instance's q and v vectors."""
-    joints = [plant.GetJointByName(n, robot_instance) for n in names]
-    q0 = min(
-        plant.get_joint(j).position_start()
-        for j in plant.GetJointIndices(robot_instance)
-        if plant.get_joint(j).num_positions() > 0
-    )
-    v0 = min(
-        plant.get_joint(j).velocity_start()
-        for j in plant.GetJointIndices(robot_instance)
-        if plant.get_joint(j).num_velocities() > 0
-    )
-    return (
-        np.array([j.position_start() - q0 for j in joints]),
-        np.array([j.velocity_start() - v0 for j in joints]),
-    )
 
 
 class VelocityServo(LeafSystem):

@@ -35,7 +35,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.geometry import SceneGraph
-from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import (
     AddMultibodyPlant,
     MultibodyPlant,
@@ -45,7 +44,6 @@ from pydrake.multibody.tree import PdControllerGains
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import MatrixGain
 
-from canopies_drake.config import REPO_ROOT
 from canopies_drake.joint_order import (
     ARM_JOINTS,
     HEAD_JOINTS,
@@ -53,14 +51,13 @@ from canopies_drake.joint_order import (
     SIDES,
     TORSO_JOINTS,
 )
+from canopies_drake.robot_model import home_positions, make_parser, robot_index_map
 from canopies_drake.scenarios import RobotConfig, Scenario, resolve
 from canopies_drake.station.attachments import BunchAttachments
-from canopies_drake.station.servos import VelocityServo, robot_index_map
+from canopies_drake.station.servos import VelocityServo
 from canopies_drake.station.vineyard import BunchHandle, add_vineyard
 from canopies_drake.station.wrist_ft import WristForceTorqueSensors
 from canopies_drake.systems.markers import register_safety_geometry
-
-MODELS_DIR = REPO_ROOT / "models"
 
 
 @dataclass
@@ -82,19 +79,6 @@ class Station:
         q[iq] = q_measured_layout
         q[ih] = head
         self.plant.SetPositions(plant_context, self.robot, q)
-
-
-def make_parser(plant: MultibodyPlant) -> Parser:
-    parser = Parser(plant)
-    parser.package_map().AddPackageXml(str(MODELS_DIR / "package.xml"))
-    return parser
-
-
-def home_positions(robot: RobotConfig, base_pose=(0.0, 0.0, 0.0)) -> np.ndarray:
-    """The 19-vector (measured layout) of the home pose at planar base pose (x, y, yaw)."""
-    q = np.array([robot.home.get(name, 0.0) for name in MEASURED_JOINTS])
-    q[:3] = base_pose
-    return q
 
 
 def _set_gains(plant: MultibodyPlant, robot_instance, scenario: Scenario) -> None:

@@ -24,14 +24,12 @@ import numba
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from canopies_drake.joint_order import MEASURED_JOINTS, SIDES
+from canopies_drake.robot_model import robot_model
 from canopies_drake.scenarios import RobotConfig
 from canopies_drake.spatial import rotation_to_quaternion
-from canopies_drake.station.servos import robot_index_map
-from canopies_drake.station.sim_station import make_parser
 
 _WELD, _REVOLUTE, _PRISMATIC = 0, 1, 2
 
@@ -47,12 +45,11 @@ class FramePoses:
     """
 
     def __init__(self, robot: RobotConfig, frames: tuple[str, ...]):
-        plant = MultibodyPlant(0.0)
-        (instance,) = make_parser(plant).AddModels(url=robot.model_url)
-        plant.Finalize()
+        model = robot_model(robot)
+        plant, instance = model.plant, model.instance
         self.plant = plant
         self.frame_names = tuple(frames)
-        self._iq, _ = robot_index_map(plant, instance, MEASURED_JOINTS)
+        self._iq, _ = model.index_map(MEASURED_JOINTS)
         self._q_robot = plant.GetPositions(plant.CreateDefaultContext(), instance)
         joints = [plant.get_joint(j) for j in plant.GetJointIndices(instance)]
         inboard = {j.child_body().index(): j for j in joints}

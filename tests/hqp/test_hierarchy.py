@@ -6,8 +6,8 @@ from canopies_drake.config import CONFIGS_DIR, ConfigError
 from canopies_drake.hqp.hierarchy import build_hierarchy, load_hierarchy_config
 from canopies_drake.hqp.tasks import TaskInputs
 from canopies_drake.kinematics import RobotKinematics
+from canopies_drake.robot_model import home_positions
 from canopies_drake.scenarios import load_controller_config, load_robot_config
-from canopies_drake.station.sim_station import home_positions
 
 # Every hierarchy with a tool the operator may guide caps the guided tools' speed right under
 # the joint limits (not in the paper; hqp/limits.py).

@@ -8,8 +8,8 @@ from canopies_drake.hqp.limits import _CIRCUMRADIUS, _DIRECTIONS, JointLimits, T
 from canopies_drake.hqp.solver import HierarchicalQP, Level
 from canopies_drake.hqp.tasks import TaskInputs
 from canopies_drake.kinematics import RobotKinematics
+from canopies_drake.robot_model import home_positions
 from canopies_drake.scenarios import load_controller_config, load_robot_config
-from canopies_drake.station.sim_station import home_positions
 
 
 @pytest.fixture(scope="module")

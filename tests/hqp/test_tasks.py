@@ -17,9 +17,9 @@ from canopies_drake.hqp.tasks import (
 from canopies_drake.joint_order import MEASURED_JOINTS, arm_slice
 from canopies_drake.kinematics import RobotKinematics
 from canopies_drake.kinematics import integrate_command as advance
+from canopies_drake.robot_model import home_positions
 from canopies_drake.scenarios import ObstacleConfig, load_controller_config, load_robot_config
 from canopies_drake.spatial import orientation_error, rotation_to_quaternion
-from canopies_drake.station.sim_station import home_positions
 
 DT = 1e-6
 

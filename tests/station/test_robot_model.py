@@ -11,9 +11,9 @@ from canopies_drake.joint_order import (
     SIDES,
     arm_slice,
 )
+from canopies_drake.robot_model import make_parser
 from canopies_drake.scenarios import load_robot_config
 from canopies_drake.station.robot_sdf import MODEL_PATH, robot_sdf
-from canopies_drake.station.sim_station import make_parser
 
 
 @pytest.fixture(scope="module")

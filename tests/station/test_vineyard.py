@@ -8,8 +8,8 @@ import pytest
 from pydrake.multibody.plant import MultibodyPlant
 
 from canopies_drake.config import ConfigError
+from canopies_drake.robot_model import make_parser
 from canopies_drake.scenarios import load_scenario
-from canopies_drake.station.sim_station import make_parser
 from canopies_drake.station.vineyard import (
     OCCLUDING_LEAF_SIZE,
     P_PG,

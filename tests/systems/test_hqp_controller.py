@@ -5,8 +5,9 @@ import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
+from canopies_drake.robot_model import home_positions
 from canopies_drake.scenarios import load_scenario, resolve
-from canopies_drake.station.sim_station import home_positions, make_simulated_station
+from canopies_drake.station.sim_station import make_simulated_station
 from canopies_drake.systems.end_effectors import EndEffectorPoses
 from canopies_drake.systems.hqp_controller import HQPControllerSystem
 from canopies_drake.systems.trajectory_generator import TrajectoryGenerator
