@@ -19,6 +19,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
 
+from canopies_drake.bunch_geometry import P_PG
 from canopies_drake.ft_filter import ContactThresholds, PayloadEstimate
 from canopies_drake.joint_order import COMMANDED_VELOCITIES, MEASURED_JOINTS, SIDES
 from canopies_drake.kinematics import RobotKinematics
@@ -27,7 +28,6 @@ from canopies_drake.scenarios import FTFilterConfig, RobotConfig, Scenario, reso
 from canopies_drake.spatial import rotation_to_quaternion
 from canopies_drake.station.hardware import make_hardware_interface
 from canopies_drake.station.sim_station import Station, make_simulated_station
-from canopies_drake.station.vineyard import P_PG
 from canopies_drake.systems.end_effectors import EndEffectorPoses
 from canopies_drake.systems.ft_filter import WristFTFilter
 from canopies_drake.systems.harvest_fsm import HarvestFSM, Speaker
@@ -66,7 +66,8 @@ class TruePeduncle(LeafSystem):
 
 def nominal_payload(plant: MultibodyPlant, robot_instance, side: str) -> PayloadEstimate:
     """The tool's mass and centre of mass in the sensor frame S from the model (no bias): what
-    identification finds on a bias-free sensor (``identify_payload_in_simulation`` fits it)."""
+    identification finds on a bias-free sensor
+    (:func:`canopies_drake.ft_calibration.identify_payload_in_simulation` fits it)."""
     context = plant.CreateDefaultContext()
     S = plant.GetBodyByName(f"{side}_tool_link", robot_instance)
     bodies = [S.index()] + [

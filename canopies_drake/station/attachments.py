@@ -35,6 +35,7 @@ from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlant
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from canopies_drake.bunch_geometry import P_PG, bunch_mass_properties
 from canopies_drake.joint_order import SIDES
 from canopies_drake.spatial import (
     cross3_nb,
@@ -44,7 +45,7 @@ from canopies_drake.spatial import (
     rotation_vector_nb,
 )
 from canopies_drake.station.robot_sdf import CUTTER_STROKE, FINGER_STROKE
-from canopies_drake.station.vineyard import P_PG, BunchHandle, bunch_mass_properties
+from canopies_drake.station.vineyard import BunchHandle
 
 #: Closure fractions (0 open, 1 closed) at which the gripper holds and the cutter cuts.
 GRIP_CLOSED = 0.8

@@ -19,14 +19,14 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 
+from canopies_drake.bunch_geometry import (
+    BERRY_COLLISION_RADIUS,
+    BERRY_RADII,
+    PEDUNCLE_LENGTH,
+    PEDUNCLE_MASS,
+    PEDUNCLE_RADIUS,
+)
 from canopies_drake.scenarios import BunchConfig, VineyardConfig
-
-PEDUNCLE_LENGTH = 0.06  # m, from the cane to the top of the berries
-PEDUNCLE_MASS = 0.01  # kg, part of the bunch mass
-#: The grasp/cut point on the peduncle, in the peduncle frame P (halfway down).
-P_PG = np.array([0.0, 0.0, -PEDUNCLE_LENGTH / 2])
-BERRY_RADII = (0.065, 0.065, 0.10)  # ellipsoid semi-axes, m
-BERRY_COLLISION_RADIUS = 0.07
 
 #: The leaf in front of an occluded peduncle: its size (m) and its centre's offset from P.
 OCCLUDING_LEAF_SIZE = (0.22, 0.01, 0.20)
@@ -53,22 +53,6 @@ class BunchHandle:
     body_name: str = "peduncle"
 
 
-def bunch_mass_properties(bunch: BunchConfig) -> tuple[np.ndarray, float]:
-    """The bunch's centre of mass in P (m) and its smallest central moment of inertia (kg·m²)."""
-    a, _, c = BERRY_RADII
-    z_berries, z_stem = -PEDUNCLE_LENGTH - c, -PEDUNCLE_LENGTH / 2
-    m_berries = bunch.mass - PEDUNCLE_MASS
-    z = (m_berries * z_berries + PEDUNCLE_MASS * z_stem) / bunch.mass
-    # About a horizontal axis through the COM (the smaller of the two distinct moments).
-    i_min = min(
-        m_berries * 2 * a**2 / 5,
-        m_berries * (a**2 + c**2) / 5
-        + m_berries * (z_berries - z) ** 2
-        + PEDUNCLE_MASS * (z_stem - z) ** 2,
-    )
-    return np.array([0.0, 0.0, z]), i_min
-
-
 def _inertial(mass, radii, z):
     a, b, c = radii
     ixx, iyy, izz = mass * (b**2 + c**2) / 5, mass * (a**2 + c**2) / 5, mass * (a**2 + b**2) / 5
@@ -89,7 +73,7 @@ def bunch_sdf(bunch: BunchConfig) -> str:
   <link name="peduncle">
     {_inertial(PEDUNCLE_MASS, (0.005, 0.005, PEDUNCLE_LENGTH / 2), -PEDUNCLE_LENGTH / 2)}
     <visual name="stem"><pose>0 0 {-PEDUNCLE_LENGTH / 2:g} 0 0 0</pose>
-      <geometry><cylinder><radius>0.006</radius><length>{PEDUNCLE_LENGTH:g}</length></cylinder>
+      <geometry><cylinder><radius>{PEDUNCLE_RADIUS:g}</radius><length>{PEDUNCLE_LENGTH:g}</length></cylinder>
       </geometry><material><diffuse>0.35 0.5 0.1 1</diffuse></material></visual>
   </link>
   <link name="berries">

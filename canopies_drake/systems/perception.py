@@ -81,13 +81,12 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageLabel16I, RgbdSensor
 
+from canopies_drake.bunch_geometry import BERRY_RADII, P_PG, PEDUNCLE_LENGTH, PEDUNCLE_RADIUS
 from canopies_drake.scenarios import CAMERAS, CameraConfig, PerceptionConfig, check_camera
-from canopies_drake.station.vineyard import BERRY_RADII, P_PG, PEDUNCLE_LENGTH
 from canopies_drake.systems import SharedWhenCopied
 
 __all__ = [
     "CAMERA_FRAMES",
-    "PEDUNCLE_RADIUS",
     "BunchLabels",
     "Detection",
     "Perception",
@@ -115,7 +114,6 @@ CAMERA_FRAMES = {
     "left_wrist": "left_wrist_camera_optical",
     "right_wrist": "right_wrist_camera_optical",
 }
-PEDUNCLE_RADIUS = 0.006  # m, the stem cylinder of canopies_drake.station.vineyard.bunch_sdf
 _BERRY_RADIUS = BERRY_RADII[0]
 #: Tolerance on "latency has elapsed" against the float sum of update periods.
 _TIME_EPS = 1e-9

@@ -8,12 +8,12 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.solvers import Solve
 from pydrake.systems.analysis import Simulator
 
+from canopies_drake.bunch_geometry import P_PG
 from canopies_drake.joint_order import ARM_JOINTS, COMMANDED_VELOCITIES, MEASURED_JOINTS
 from canopies_drake.robot_model import home_positions, make_parser
 from canopies_drake.scenarios import BunchConfig, load_robot_config, load_scenario
 from canopies_drake.station.attachments import _spring_damper
 from canopies_drake.station.sim_station import make_simulated_station
-from canopies_drake.station.vineyard import P_PG
 
 G = 9.81
 TOOL_MASS = 0.65

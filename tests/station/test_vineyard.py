@@ -7,15 +7,11 @@ import numpy as np
 import pytest
 from pydrake.multibody.plant import MultibodyPlant
 
+from canopies_drake.bunch_geometry import P_PG, bunch_mass_properties
 from canopies_drake.config import ConfigError
 from canopies_drake.robot_model import make_parser
 from canopies_drake.scenarios import load_scenario
-from canopies_drake.station.vineyard import (
-    OCCLUDING_LEAF_SIZE,
-    P_PG,
-    add_vineyard,
-    bunch_mass_properties,
-)
+from canopies_drake.station.vineyard import OCCLUDING_LEAF_SIZE, add_vineyard
 
 
 @pytest.fixture(scope="module")

@@ -17,9 +17,10 @@ from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 
 from canopies_drake.joint_order import SIDES
 from canopies_drake.runner import run
+from canopies_drake.safety_geometry import safety_shapes
 from canopies_drake.scenarios import load_scenario, resolve
 from canopies_drake.station.sim_station import make_simulated_station
-from canopies_drake.systems.markers import MARKERS_PATH, RecordingMarkers, safety_shapes
+from canopies_drake.systems.markers import MARKERS_PATH, RecordingMarkers
 from canopies_drake.systems.perception import Detection
 
 FPS = 20.0
