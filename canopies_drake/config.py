@@ -219,7 +219,10 @@ def check_interval(name: str, interval: list[float]) -> None:
     if len(interval) != 2 or any(math.isnan(v) for v in interval):
         raise ValueError(f"{name}: expected [lower, upper], got {interval}")
     if interval[0] > interval[1]:
-        raise ValueError(f"{name}: lower {interval[0]} > upper {interval[1]}")
+        raise ValueError(
+            f"{name}: expected [lower, upper] with lower <= upper, got lower {interval[0]} > "
+            f"upper {interval[1]}"
+        )
 
 
 def to_yaml(obj) -> str:

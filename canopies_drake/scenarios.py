@@ -6,7 +6,6 @@ A scenario names its robot and controller files relative to ``configs/``; ``--se
 (``station.time_step=0.001``) apply on top, as in Drake's hardware_sim.
 """
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +20,21 @@ from canopies_drake.joint_order import (
     SIDES,
     TORSO_JOINTS,
 )
+from canopies_drake.validation import (
+    MAX_BUNCHES,
+    MAX_DISTANCE,
+    MAX_FORCE,
+    MAX_PIXELS,
+    MAX_TIME,
+    MAX_TORQUE,
+    require,
+    require_in,
+    require_integer,
+    require_range,
+    require_seed,
+    require_time,
+    require_vector,
+)
 
 INF = math.inf
 
@@ -29,16 +43,13 @@ INF = math.inf
 CAMERAS = ("head", "left_wrist", "right_wrist")
 
 
-def _require(key: str, value: float, ok: bool, expected: str) -> None:
-    """Raises ValueError ``key: expected <expected>, got <value>`` unless ``value`` is finite
-    and ``ok`` (the range check, which NaN fails anyway)."""
-    if not (math.isfinite(value) and ok):
-        raise ValueError(f"{key}: expected {expected}, got {value}")
-
-
 @dataclass
 class JointLimit:
-    """Limits of one velocity-commanded joint: positions [rad or m], velocities [per s]."""
+    """Limits of one velocity-commanded joint: positions [rad or m], velocities [per s];
+    ±inf for none."""
+
+    #: ±inf is a joint without that limit (config.load_typed refuses it elsewhere).
+    INFINITE_OK = ("position", "velocity")
 
     name: str = ""
     position: list[float] = field(default_factory=lambda: [-INF, INF])
@@ -48,7 +59,9 @@ class JointLimit:
         check_interval(f"{self.name}.position", self.position)
         check_interval(f"{self.name}.velocity", self.velocity)
         if self.velocity[0] > 0 or self.velocity[1] < 0:
-            raise ValueError(f"{self.name}.velocity: the interval must contain 0")
+            raise ValueError(
+                f"{self.name}.velocity: expected an interval that contains 0, got {self.velocity}"
+            )
 
 
 @dataclass
@@ -60,9 +73,12 @@ class BaseLimits:
     angular_velocity: list[float] = field(default_factory=lambda: [-0.5, 0.5])
 
     def validate(self) -> None:
-        check_interval("yaw", self.yaw)
-        check_interval("linear_velocity", self.linear_velocity)
-        check_interval("angular_velocity", self.angular_velocity)
+        require_range("yaw", self.yaw, -2 * math.pi, 2 * math.pi, "rad")
+        for key, unit in (("linear_velocity", "m/s"), ("angular_velocity", "rad/s")):
+            interval = getattr(self, key)
+            require_range(key, interval, -10.0, 10.0, unit)
+            if interval[0] > 0 or interval[1] < 0:
+                raise ValueError(f"{key}: expected an interval that contains 0, got {interval}")
 
 
 @dataclass
@@ -74,8 +90,9 @@ class TrackedPoint:
     offset: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
 
     def validate(self) -> None:
-        if not self.name or not self.frame or len(self.offset) != 3:
-            raise ValueError(f"{self.name or '?'}: expected name, frame and offset [x, y, z]")
+        if not self.name or not self.frame:
+            raise ValueError(f"{self.name or '?'}: expected a name and a frame")
+        require_vector(f"{self.name}.offset", self.offset, 3, -2.0, 2.0, "m", form="[x, y, z]")
 
 
 @dataclass
@@ -89,8 +106,10 @@ class VirtualWallConfig:
     points: list[str] = field(default_factory=list)
 
     def validate(self) -> None:
-        if len(self.plane) != 3 or any(len(p) != 3 for p in self.plane):
+        if len(self.plane) != 3:
             raise ValueError(f"{self.name}.plane: expected three points [[x, y, z], x3]")
+        for i, point in enumerate(self.plane):
+            require_vector(f"{self.name}.plane[{i}]", point, 3, -5.0, 5.0, "m", form="[x, y, z]")
         a, b, c = (np.asarray(p, float) for p in self.plane)
         if np.linalg.norm(np.cross(b - a, c - a)) < 1e-9:
             raise ValueError(f"{self.name}.plane: the three points are collinear")
@@ -116,8 +135,12 @@ class ObstacleConfig:
             raise ValueError(
                 f"{self.name}.points: a {self.kind} needs {counts[self.kind]} tracked points"
             )
-        if self.kind == "box" and (not self.frame or len(self.size) != 3 or min(self.size) <= 0):
-            raise ValueError(f"{self.name}: a box needs a frame and a positive size [x, y, z]")
+        if self.kind == "box":
+            if not self.frame:
+                raise ValueError(f"{self.name}.frame: expected the frame at the box's centre")
+            require_vector(f"{self.name}.size", self.size, 3, 0.0, 5.0, "m", open_low=True)
+        elif self.size:
+            raise ValueError(f"{self.name}.size: expected [] (only a box has a size)")
 
 
 @dataclass
@@ -184,14 +207,12 @@ class RobotConfig:
         names = [j.name for j in self.joints]
         if names != expected:
             raise ValueError(f"joints: expected the joints {expected} in this order, got {names}")
-        for name in self.home:
+        limits = {j.name: j.position for j in self.joints} | {"base_yaw": self.base.yaw}
+        for name, q in self.home.items():
             if name not in MEASURED_JOINTS:
                 raise ValueError(f"home.{name}: unknown joint (known: {list(MEASURED_JOINTS)})")
-        for joint in self.joints:
-            q = self.home.get(joint.name, 0.0)
-            lo, hi = joint.position
-            if not lo <= q <= hi:
-                raise ValueError(f"home.{joint.name}: {q} outside the limits [{lo}, {hi}]")
+            lo, hi = limits.get(name, [-MAX_DISTANCE, MAX_DISTANCE])
+            require(f"home.{name}", q, lo <= q <= hi, f"a position within the limits [{lo}, {hi}]")
 
     def limit(self, name: str) -> JointLimit:
         return next(j for j in self.joints if j.name == name)
@@ -207,12 +228,14 @@ class AdmittanceGains:
     stiffness: list[float] = field(default_factory=lambda: [800.0, 60.0])
 
     def validate(self) -> None:
+        # Beyond 1e6 a gain is a unit slip: Table 2's are 3..800.
         for key in ("mass", "damping", "stiffness"):
-            value = getattr(self, key)
-            if len(value) != 2 or min(value) < 0:
-                raise ValueError(f"{key}: expected [translational, rotational] >= 0, got {value}")
+            require_vector(key, getattr(self, key), 2, 0.0, 1e6, form="[translational, rotational]")
         if min(self.mass) <= 0 and min(self.damping) <= 0:
-            raise ValueError("mass/damping: the admittance needs positive mass or damping")
+            raise ValueError(
+                "mass/damping: expected a positive mass or damping, got "
+                f"{self.mass}, {self.damping}"
+            )
 
 
 @dataclass
@@ -222,6 +245,10 @@ class SelfCollisionThresholds:
     arm: float = 0.2
     torso: float = 0.35
     head: float = 0.5
+
+    def validate(self) -> None:
+        for key in ("arm", "torso", "head"):
+            require_in(key, getattr(self, key), 0.0, 2.0, "m")
 
 
 @dataclass
@@ -247,10 +274,15 @@ class FaultMonitorConfig:
     overspeed_time_constant: float = 0.03
 
     def validate(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{f.name}: expected a positive finite number, got {value}")
+        require_time("resume_delay", self.resume_delay, positive=True)
+        require_in("release_force", self.release_force, 0.0, MAX_FORCE, "N", open_low=True)
+        require_integer("frozen_ticks", self.frozen_ticks, 1, 1000, "ticks")
+        require_in("frozen_min_rate", self.frozen_min_rate, 0.0, 10.0, "rad/s", open_low=True)
+        for key in ("divergence_time_constant", "overspeed_time_constant"):
+            require_in(key, getattr(self, key), 0.0, 10.0, "s", open_low=True)
+        require_in("divergence_rad", self.divergence_rad, 0.0, math.pi, "rad", open_low=True)
+        require_in("divergence_m", self.divergence_m, 0.0, 1.0, "m", open_low=True)
+        require_in("overspeed_factor", self.overspeed_factor, 1.0, 10.0, "x the speed cap")
 
 
 @dataclass
@@ -301,41 +333,26 @@ class ControllerConfig:
     faults: FaultMonitorConfig = field(default_factory=FaultMonitorConfig)
 
     def validate(self) -> None:
-        for key in ("acceleration_time", "guided_max_tool_speed"):
-            value = getattr(self, key)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{key}: expected a positive finite number, got {value}")
-        if not (math.isfinite(self.tracking_lag) and self.tracking_lag >= 0):
-            raise ValueError(f"tracking_lag: expected a time >= 0 in s, got {self.tracking_lag}")
-        if not (math.isfinite(self.velocity_headroom) and 0.5 <= self.velocity_headroom <= 1):
-            raise ValueError(
-                f"velocity_headroom: expected a fraction 0.5..1, got {self.velocity_headroom}"
-            )
-        if not (math.isfinite(self.cbf_margin) and 0 <= self.cbf_margin <= 0.05):
-            raise ValueError(f"cbf_margin: expected 0..0.05 m, got {self.cbf_margin}")
-        if not self.singularity_damping >= 0:
-            raise ValueError(
-                "singularity_damping: expected λ >= 0 [m/s per rad/s], "
-                f"got {self.singularity_damping}"
-            )
-        if not self.singularity_threshold >= 0:
-            raise ValueError(
-                "singularity_threshold: expected a smallest singular value >= 0, "
-                f"got {self.singularity_threshold}"
-            )
-        if not self.period > 0:
-            raise ValueError(f"period: expected a positive time in seconds, got {self.period}")
+        require_in("period", self.period, 0.0, 0.1, "s", open_low=True)
+        # A sampled gain k with k x period > 1 overshoots in one tick (a CBF's h changes sign).
+        top, per = 1.0 / self.period, f"1/s (gain x period <= 1, period {self.period} s)"
         for key in ("joint_limit_gain", "virtual_wall_gain", "self_collision_gain"):
-            if not getattr(self, key) > 0:
-                raise ValueError(f"{key}: expected a positive gain [1/s], got {getattr(self, key)}")
-        if not self.base_heading_gain >= 0:
-            raise ValueError(
-                f"base_heading_gain: expected >= 0 [1/s], got {self.base_heading_gain}"
-            )
-        if len(self.posture_gain) != 16:
-            raise ValueError(f"posture_gain: expected 16 gains, got {len(self.posture_gain)}")
+            require_in(key, getattr(self, key), 0.0, top, per, open_low=True)
+        require_in("base_heading_gain", self.base_heading_gain, 0.0, top, per)
+        require_vector("posture_gain", self.posture_gain, 16, 0.0, top, per)
+        require_in("virtual_wall_min_distance", self.virtual_wall_min_distance, 0.0, 2.0, "m")
+        require_in("singularity_damping", self.singularity_damping, 0.0, 1.0, "m/s per rad/s")
+        require_in("singularity_threshold", self.singularity_threshold, 0.0, 1.0)
+        require_in("acceleration_time", self.acceleration_time, 0.0, 10.0, "s", open_low=True)
+        require_in("tracking_lag", self.tracking_lag, 0.0, 1.0, "s")
+        require_in("cbf_margin", self.cbf_margin, 0.0, 0.05, "m")
+        require_in("velocity_headroom", self.velocity_headroom, 0.5, 1.0)
+        speed = self.guided_max_tool_speed
+        require_in("guided_max_tool_speed", speed, 0.0, 2.0, "m/s", open_low=True)
         if self.guided.stiffness != [0.0, 0.0]:
-            raise ValueError("guided.stiffness: hand-guiding needs zero stiffness [0, 0]")
+            raise ValueError(
+                f"guided.stiffness: expected [0, 0] (hand-guiding), got {self.guided.stiffness}"
+            )
 
 
 @dataclass
@@ -354,11 +371,11 @@ class ServoGains:
     max_tracking_error: float = 0.05
 
     def validate(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            values = value if isinstance(value, list) else [value]
-            if (isinstance(value, list) and len(value) != 2) or min(values) <= 0:
-                raise ValueError(f"{f.name}: expected positive [kp, kd], got {value}")
+        # Beyond 1e8 a gain is a unit slip: the stiffest here (the base's kp) is 1e5.
+        for key in ("base", "base_yaw", "torso", "arm", "head", "tool"):
+            require_vector(key, getattr(self, key), 2, 0.0, 1e8, form="[kp, kd]", open_low=True)
+        error = self.max_tracking_error
+        require_in("max_tracking_error", error, 0.0, 1.0, "rad or m", open_low=True)
 
 
 @dataclass
@@ -372,12 +389,18 @@ class WristFTConfig:
     seed: int = 0
 
     def validate(self) -> None:
-        if len(self.bias) != 6:
-            raise ValueError(f"bias: expected 6 numbers [fx fy fz tx ty tz], got {self.bias}")
-        if self.force_noise_std < 0 or self.torque_noise_std < 0:
-            raise ValueError("force_noise_std/torque_noise_std: expected >= 0")
-        if not self.sample_period > 0:
-            raise ValueError(f"sample_period: expected > 0 s, got {self.sample_period}")
+        require_vector("bias", self.bias, 6, -MAX_FORCE, MAX_FORCE, form="[fx fy fz tx ty tz]")
+        for i in range(3, 6):
+            require_in(f"bias[{i}]", self.bias[i], -MAX_TORQUE, MAX_TORQUE, "N·m")
+        if not (self.force_noise_std >= 0 and self.torque_noise_std >= 0):
+            raise ValueError(
+                "force_noise_std/torque_noise_std: expected >= 0, got "
+                f"{self.force_noise_std}, {self.torque_noise_std}"
+            )
+        require_in("force_noise_std", self.force_noise_std, 0.0, 100.0, "N")
+        require_in("torque_noise_std", self.torque_noise_std, 0.0, 10.0, "N·m")
+        require_in("sample_period", self.sample_period, 0.0, 1.0, "s", open_low=True)
+        require_seed("seed", self.seed)
 
 
 @dataclass
@@ -393,8 +416,8 @@ class StationConfig:
     grasp_capture_radius: float = 0.04
 
     def validate(self) -> None:
-        if not 0 < self.time_step <= 0.01:
-            raise ValueError(f"time_step: expected 0 < time_step <= 0.01 s, got {self.time_step}")
+        step = self.time_step
+        require("time_step", step, 0 < step <= 0.01, "0 < time_step <= 0.01 s")
         allowed = ("sap", "similar", "lagged")
         if self.contact_approximation not in allowed:
             raise ValueError(
@@ -407,6 +430,8 @@ class StationConfig:
                 f"(a spring period of at least 2π steps), got {self.attachment_frequency} x "
                 f"{self.time_step}"
             )
+        radius = self.grasp_capture_radius
+        require_in("grasp_capture_radius", radius, 0.0, 0.5, "m", open_low=True)
 
 
 #: What an occluded bunch's leaves hide its peduncle from (``BunchConfig.hidden_from``).
@@ -430,15 +455,17 @@ class BunchConfig:
     hidden_from: str = "all"
 
     def validate(self) -> None:
-        if len(self.peduncle_top) != 3:
-            raise ValueError(f"{self.name}.peduncle_top: expected [x, y, z] in m")
+        key = f"{self.name}.peduncle_top"
+        require_vector(
+            key, self.peduncle_top, 3, -MAX_DISTANCE, MAX_DISTANCE, "m", form="[x, y, z]"
+        )
+        require(f"{key}[2]", self.peduncle_top[2], self.peduncle_top[2] > 0, "a height > 0 in m")
         if self.hidden_from not in HIDDEN_FROM:
             raise ValueError(
                 f"{self.name}.hidden_from: expected one of {', '.join(HIDDEN_FROM)}, "
                 f"got {self.hidden_from!r}"
             )
-        if not 0.05 <= self.mass <= 2.0:
-            raise ValueError(f"{self.name}.mass: expected 0.05..2 kg, got {self.mass}")
+        require_in(f"{self.name}.mass", self.mass, 0.05, 2.0, "kg")
 
 
 @dataclass
@@ -462,23 +489,18 @@ class RandomBunches:
     min_spacing: float = 0.2
 
     def validate(self) -> None:
-        if self.count < 0:
-            raise ValueError(f"count: expected a number of bunches >= 0, got {self.count}")
-        for key in ("x_range", "depth_range", "mass_range"):
-            lo_hi = getattr(self, key)
-            if len(lo_hi) != 2 or not lo_hi[0] <= lo_hi[1]:
-                raise ValueError(f"{key}: expected [low, high] with low <= high, got {lo_hi}")
+        require_integer("count", self.count, 0, MAX_BUNCHES, "bunches")
+        require_seed("seed", self.seed)
+        require_range("x_range", self.x_range, -MAX_DISTANCE, MAX_DISTANCE, "m")
+        require_range("depth_range", self.depth_range, 0.0, MAX_DISTANCE, "m below the cane")
         if not self.depth_range[0] > 0:
             raise ValueError(
                 f"depth_range: expected depths > 0 m below the cane, got {self.depth_range}"
             )
-        if not (0.05 <= self.mass_range[0] and self.mass_range[1] <= 2.0):
-            raise ValueError(f"mass_range: expected masses in 0.05..2 kg, got {self.mass_range}")
+        require_range("mass_range", self.mass_range, 0.05, 2.0, "kg")
         for key in ("occluded_probability", "head_only_probability"):
-            if not 0 <= getattr(self, key) <= 1:
-                raise ValueError(f"{key}: expected 0..1, got {getattr(self, key)}")
-        if not self.min_spacing >= 0:
-            raise ValueError(f"min_spacing: expected >= 0 m, got {self.min_spacing}")
+            require(key, getattr(self, key), 0 <= getattr(self, key) <= 1, "0..1")
+        require_in("min_spacing", self.min_spacing, 0.0, MAX_DISTANCE, "m")
 
 
 @dataclass
@@ -505,12 +527,12 @@ class VineyardConfig:
             return bunches
         rng = np.random.default_rng(spec.seed)
         listed = [b.peduncle_top[0] for b in bunches]
-        for _ in range(1000):  # draw whole rows until one is spaced as asked
+        width = spec.x_range[1] - spec.x_range[0]
+        # Draw whole rows until one is spaced as asked (none can be if they do not fit).
+        for _ in range(1000 if (spec.count - 1) * spec.min_spacing <= width else 0):
             xs = rng.uniform(*spec.x_range, size=spec.count)
-            every = np.concatenate((listed, xs))
-            gaps = np.abs(every[:, None] - every[None, :])
-            np.fill_diagonal(gaps, np.inf)
-            if len(every) < 2 or gaps.min() >= spec.min_spacing:
+            every = np.sort(np.concatenate((listed, xs)))
+            if len(every) < 2 or np.diff(every).min() >= spec.min_spacing:
                 break
         else:
             raise ValueError(
@@ -533,12 +555,44 @@ class VineyardConfig:
         return bunches
 
     def validate(self) -> None:
+        far = (-MAX_DISTANCE, MAX_DISTANCE, "m")
+        if not 2 <= len(self.post_xs) <= 100:
+            raise ValueError(f"post_xs: expected 2..100 posts [x, x, ...] in m, got {self.post_xs}")
+        for i, x in enumerate(self.post_xs):
+            require_in(f"post_xs[{i}]", x, *far)
+        x0, x1 = min(self.post_xs), max(self.post_xs)
+        if not x0 < x1:
+            raise ValueError(f"post_xs: expected posts at two x or more, got {self.post_xs}")
+        for key in ("post_y", "cane_y"):
+            require_in(key, getattr(self, key), *far)
+        require_in("post_height", self.post_height, 0.0, 10.0, "m", open_low=True)
+        top = f"a height in (0, post_height = {self.post_height}] m"
+        require("cane_height", self.cane_height, 0 < self.cane_height <= self.post_height, top)
+        for i, b in enumerate(self.bunches):
+            x, _, z = b.peduncle_top
+            between = f"x within the posts (post_xs) [{x0}, {x1}] m"
+            require(f"bunches[{i}].peduncle_top[0]", x, x0 <= x <= x1, between)
+            below = f"a height at or below the cane, cane_height = {self.cane_height} m"
+            require(f"bunches[{i}].peduncle_top[2]", z, z <= self.cane_height, below)
+        spec = self.random_bunches
+        if spec.count and not x0 <= spec.x_range[0] <= spec.x_range[1] <= x1:
+            raise ValueError(
+                f"random_bunches.x_range: expected a range within the posts [{x0}, {x1}] m, "
+                f"got {spec.x_range}"
+            )
+        if spec.count and not spec.depth_range[1] < self.cane_height:
+            raise ValueError(
+                "random_bunches.depth_range: expected depths less than cane_height = "
+                f"{self.cane_height} m (bunches above the ground), got {spec.depth_range}"
+            )
+        if len(self.bunches) + spec.count > MAX_BUNCHES:
+            raise ValueError(
+                f"bunches: expected at most {MAX_BUNCHES} bunches, listed and random_bunches.count "
+                f"together, got {len(self.bunches)} + {spec.count}"
+            )
         names = [b.name for b in self.layout()]
         if len(set(names)) != len(names):
-            raise ValueError(f"bunches: names must be unique, got {names}")
-        for b in self.bunches:
-            if b.peduncle_top[2] > self.cane_height:
-                raise ValueError(f"bunches.{b.name}.peduncle_top: above the cane")
+            raise ValueError(f"bunches: expected unique names, got {names}")
 
 
 @dataclass
@@ -608,40 +662,45 @@ class HarvestConfig:
     head_position: list[float] = field(default_factory=list)
 
     def validate(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, float) and not value > 0:
-                raise ValueError(f"{f.name}: expected a positive number, got {value}")
-        _require("period", self.period, self.period > 0, "a positive finite time in s")
-        if not 1 <= self.help_attempts <= 100:
-            raise ValueError(
-                f"help_attempts: expected 1..100 requests per bunch, got {self.help_attempts}"
-            )
-        if not 1 <= self.detect_attempts <= 100:
-            raise ValueError(
-                f"detect_attempts: expected 1..100 detections, got {self.detect_attempts}"
-            )
-        if len(self.head_position) not in (0, 2):
-            raise ValueError("head_position: expected [] or [pan, tilt] in rad")
+        require_in("period", self.period, 0.0, 1.0, "s", open_low=True)
+        for key, high in (
+            ("pre_grasp_distance", 1.0),
+            ("guided_min_travel", 1.0),
+            ("view_distance", 2.0),
+            ("view_reach", 3.0),
+        ):
+            require_in(key, getattr(self, key), 0.0, high, "m", open_low=True)
+        for key in (
+            "head_settle_time",
+            "perception_timeout",
+            "motion_timeout",
+            "grip_time",
+            "cut_time",
+            "release_time",
+            "no_contact_time",
+            "guided_timeout",
+        ):
+            require_time(key, getattr(self, key), positive=True)
+        require_integer("help_attempts", self.help_attempts, 1, 100, "requests per bunch")
+        require_integer("detect_attempts", self.detect_attempts, 1, 100, "detections")
+        pan_tilt = (-math.pi, math.pi, "rad")
+        require_vector("head_position", self.head_position, (0, 2), *pan_tilt, form="[pan, tilt]")
         for key in ("box_pre_release_B", "box_release_B"):
-            if len(getattr(self, key)) != 3:
-                raise ValueError(f"{key}: expected [x, y, z] in the base frame, m")
+            require_vector(key, getattr(self, key), 3, -2.0, 2.0, "m in B", form="[x, y, z]")
         for i, view in enumerate(self.views):
             if len(view) != 2 or not all(math.isfinite(a) and abs(a) < 90 for a in view):
                 raise ValueError(
                     f"views[{i}]: expected [azimuth, elevation] in degrees, each within ±90, "
                     f"got {view}"
                 )
-        if len(self.wrist_camera_T) != 3:
-            raise ValueError("wrist_camera_T: expected [x, y, z] in the TCP frame, m")
-        if not self.view_distance + self.wrist_camera_T[2] > 0:
+        camera = self.wrist_camera_T
+        require_vector("wrist_camera_T", camera, 3, -0.5, 0.5, "m in T", form="[x, y, z]")
+        if not self.view_distance + camera[2] > 0:
             raise ValueError(
-                f"view_distance: expected more than the camera's {-self.wrist_camera_T[2]} m "
+                f"view_distance: expected more than the camera's {-camera[2]} m "
                 f"behind the TCP (the tool would reach past the peduncle), got {self.view_distance}"
             )
-        lo_hi = self.view_height
-        if len(lo_hi) != 2 or not lo_hi[0] < lo_hi[1]:
-            raise ValueError(f"view_height: expected [low, high] above the base in m, got {lo_hi}")
+        require_range("view_height", self.view_height, 0.0, 5.0, "m above the base", strict=True)
         _check_held(self.held)
 
 
@@ -677,34 +736,27 @@ class FTFilterConfig:
     drift_time_constant: float = 20.0
 
     def validate(self) -> None:
-        _require("cutoff_hz", self.cutoff_hz, self.cutoff_hz > 0, "a positive frequency in Hz")
-        _require(
-            "threshold_sigma", self.threshold_sigma, self.threshold_sigma > 0, "a number k > 0"
-        )
-        for key, unit in (
-            ("force_floor", "N"),
-            ("torque_floor", "N·m"),
-            ("min_contact_time", "s"),
-            ("min_release_time", "s"),
-            ("warmup_time", "s"),
-            ("zero_time", "s"),
-            ("drift_time_constant", "s"),
+        # The cutoff's upper bound, the Nyquist frequency, is the scenario's (station.time_step).
+        require_in("cutoff_hz", self.cutoff_hz, 0.0, 1e4, "Hz", open_low=True)
+        require_in("threshold_sigma", self.threshold_sigma, 0.0, 100.0, "(k σ)", open_low=True)
+        require_in("force_floor", self.force_floor, 0.0, 100.0, "N")
+        require_in("torque_floor", self.torque_floor, 0.0, 10.0, "N·m")
+        for key in (
+            "min_contact_time",
+            "min_release_time",
+            "warmup_time",
+            "zero_time",
+            "drift_time_constant",
         ):
-            value = getattr(self, key)
-            _require(key, value, value >= 0, f"a finite number >= 0 in {unit}")
-        _require("hysteresis", self.hysteresis, 0 < self.hysteresis <= 1, "0 < hysteresis <= 1")
-        _require(
+            require_time(key, getattr(self, key))
+        require("hysteresis", self.hysteresis, 0 < self.hysteresis <= 1, "0 < hysteresis <= 1")
+        require(
             "zero_time",
             self.zero_time,
             self.zero_time <= self.warmup_time,
             f"a time within the warm-up (<= warmup_time = {self.warmup_time} s)",
         )
-        _require(
-            "added_mass_window",
-            self.added_mass_window,
-            self.added_mass_window > 0,
-            "a positive finite time in s",
-        )
+        require_time("added_mass_window", self.added_mass_window, positive=True)
 
 
 @dataclass
@@ -728,17 +780,17 @@ class OperatorConfig:
     release_hold: float = 0.3
 
     def validate(self) -> None:
-        for key, unit in (("reaction_delay", "s"), ("damping", "N·s/m"), ("release_hold", "s")):
-            value = getattr(self, key)
-            _require(key, value, value >= 0, f"a finite number >= 0 in {unit}")
-        for key, unit in (
-            ("stiffness", "N/m"),
-            ("max_force", "N"),
-            ("tolerance", "m"),
-            ("release_speed", "m/s"),
+        for key in ("reaction_delay", "release_hold"):
+            require_time(key, getattr(self, key))
+        # A person pulls with at most a few hundred N; beyond, the numbers are a unit slip.
+        for key, high, unit in (
+            ("damping", 1e4, "N·s/m"),
+            ("stiffness", 1e4, "N/m"),
+            ("max_force", MAX_FORCE, "N"),
+            ("tolerance", 1.0, "m"),
+            ("release_speed", 10.0, "m/s"),
         ):
-            value = getattr(self, key)
-            _require(key, value, value > 0, f"a finite number > 0 in {unit}")
+            require_in(key, getattr(self, key), 0.0, high, unit, open_low=key != "damping")
 
 
 @dataclass
@@ -759,12 +811,13 @@ class Push:
     def validate(self) -> None:
         if self.side not in SIDES:
             raise ValueError(f"side: expected one of {SIDES}, got {self.side!r}")
-        if not self.t_end >= self.t_start:
-            raise ValueError(f"t_end: expected >= t_start = {self.t_start}, got {self.t_end}")
-        if len(self.force_W) != 3 or len(self.torque_W) != 3:
-            raise ValueError("force_W/torque_W: expected [x, y, z]")
-        if len(self.toward_W) not in (0, 3):
-            raise ValueError("toward_W: expected [] or a point [x, y, z] in W, m")
+        require_time("t_start", self.t_start)
+        require_in("t_end", self.t_end, self.t_start, MAX_TIME, "s (t_start..)")
+        require_vector("force_W", self.force_W, 3, -MAX_FORCE, MAX_FORCE, "N", form="[x, y, z]")
+        torque = (-MAX_TORQUE, MAX_TORQUE, "N·m")
+        require_vector("torque_W", self.torque_W, 3, *torque, form="[x, y, z]")
+        far = (-MAX_DISTANCE, MAX_DISTANCE, "m")
+        require_vector("toward_W", self.toward_W, (0, 3), *far, form="[] or a point [x, y, z] in W")
 
     def wrench(self) -> np.ndarray:
         """[f; τ] (6)."""
@@ -785,18 +838,17 @@ class CameraConfig:
 
     def validate(self) -> None:
         for key in ("width", "height"):
-            value = getattr(self, key)
-            if value < 8:
-                raise ValueError(f"{key}: expected >= 8 px, got {value}")
-        _require("fov_x_deg", self.fov_x_deg, 1.0 < self.fov_x_deg < 170.0, "1..170 deg")
+            require_integer(key, getattr(self, key), 8, MAX_PIXELS, "px")
+        require("fov_x_deg", self.fov_x_deg, 1.0 < self.fov_x_deg < 170.0, "1..170 deg")
         ranges = (self.clipping_near, self.depth_min, self.depth_max, self.clipping_far)
         if not (
             all(math.isfinite(v) for v in ranges)
             and 0 < self.clipping_near <= self.depth_min < self.depth_max <= self.clipping_far
+            and self.clipping_far <= 1000.0
         ):
             raise ValueError(
                 "clipping_near, depth_min, depth_max, clipping_far: expected finite "
-                "0 < clipping_near <= depth_min < depth_max <= clipping_far in m, got "
+                "0 < clipping_near <= depth_min < depth_max <= clipping_far <= 1000 in m, got "
                 f"{', '.join(str(v) for v in ranges)}"
             )
 
@@ -849,45 +901,44 @@ class PerceptionConfig:
     scripted_occluded_confidence: float = 0.3
 
     def validate(self) -> None:
-        _require(
+        for name in CAMERAS:
+            try:
+                getattr(self, name).validate()
+            except ValueError as e:
+                raise ValueError(f"{name}.{e}") from None
+        require(
             "confidence_threshold",
             self.confidence_threshold,
             0.0 < self.confidence_threshold <= 1.0,
             "a confidence in (0, 1]",
         )
-        _require(
+        require(
             "visible_fraction_zero",
             self.visible_fraction_zero,
             0.0 <= self.visible_fraction_zero < 1.0,
             "a fraction 0 <= f_0 < 1",
         )
-        _require(
+        require(
             "visible_fraction_full",
             self.visible_fraction_full,
             self.visible_fraction_zero < self.visible_fraction_full <= 1.0,
             f"a fraction f_0 = {self.visible_fraction_zero} < f_1 <= 1",
         )
-        _require("latency", self.latency, self.latency >= 0.0, "a finite time >= 0 in s")
-        _require("period", self.period, self.period > 0.0, "a positive finite time in s")
-        if self.min_bunch_pixels < 1:
-            raise ValueError(f"min_bunch_pixels: expected >= 1, got {self.min_bunch_pixels}")
-        for key, unit in (("pixel_noise_std", "px"), ("depth_noise_std", "m")):
-            value = getattr(self, key)
-            _require(key, value, value >= 0.0, f"a finite standard deviation >= 0 in {unit}")
+        require_time("latency", self.latency)
+        require_time("period", self.period, positive=True)
+        # A bunch of more pixels than the smallest image has could never be detected.
+        pixels = min(getattr(self, name).width * getattr(self, name).height for name in CAMERAS)
+        require_integer("min_bunch_pixels", self.min_bunch_pixels, 1, pixels, "px (the images')")
+        require_in("pixel_noise_std", self.pixel_noise_std, 0.0, 100.0, "px (a standard deviation)")
+        require_in("depth_noise_std", self.depth_noise_std, 0.0, 1.0, "m (a standard deviation)")
         for key in (
             "miss_probability",
             "scripted_visible_confidence",
             "scripted_occluded_confidence",
         ):
             value = getattr(self, key)
-            _require(key, value, 0.0 <= value <= 1.0, "0..1")
-        if self.seed < 0:
-            raise ValueError(f"seed: expected an integer >= 0, got {self.seed}")
-        for name in CAMERAS:
-            try:
-                getattr(self, name).validate()
-            except ValueError as e:
-                raise ValueError(f"{name}.{e}") from None
+            require(key, value, 0.0 <= value <= 1.0, "0..1")
+        require_seed("seed", self.seed)
 
     def camera(self, name: str) -> CameraConfig:
         check_camera(name)
@@ -969,12 +1020,25 @@ class Scenario:
     lab: LabConfig = field(default_factory=LabConfig)
 
     def validate(self) -> None:
-        if not self.duration > 0:
-            raise ValueError(f"duration: expected a positive time in s, got {self.duration}")
-        if len(self.initial_base_pose) != 3:
-            raise ValueError("initial_base_pose: expected [x, y, yaw] in m, m, rad")
-        if not self.recording_fps > 0:
-            raise ValueError(f"recording_fps: expected > 0, got {self.recording_fps}")
+        step = self.station.time_step
+        require(
+            "duration",
+            self.duration,
+            step <= self.duration <= MAX_TIME,
+            f"a positive time in s, from station.time_step = {step} to {MAX_TIME:g}",
+        )
+        pose = self.initial_base_pose
+        far = (-MAX_DISTANCE, MAX_DISTANCE)
+        require_vector("initial_base_pose", pose, 3, *far, form="[x, y, yaw] in m, m, rad")
+        require_in("initial_base_pose[2]", pose[2], -math.pi, math.pi, "rad (the yaw)")
+        fps = self.recording_fps
+        require(
+            "recording_fps",
+            fps,
+            0 < fps <= 1 / step,
+            f"a frame rate in (0, 1 / station.time_step = {1 / step:g}] Hz",
+        )
+        check_hierarchy(self.hierarchy)
         if self.experiment not in ("hold", "harvest", "lab"):
             raise ValueError(f"experiment: expected hold, harvest or lab, got {self.experiment!r}")
         if self.perception not in ("rendered", "scripted"):
@@ -987,6 +1051,19 @@ class Scenario:
                 f"ft_filter.cutoff_hz: expected below the filters' Nyquist frequency "
                 f"0.5 / station.time_step = {nyquist:g} Hz, got {self.ft_filter.cutoff_hz}"
             )
+
+
+def check_hierarchy(name: str) -> None:
+    """Raises ValueError unless ``name`` is a file of ``configs/hierarchies/`` (without .yaml)
+    or a path to a .yaml file, as :func:`canopies_drake.hqp.hierarchy.load_hierarchy_config`
+    takes it."""
+    known = sorted(p.stem for p in (CONFIGS_DIR / "hierarchies").glob("*.yaml"))
+    if name in known or (name.endswith(".yaml") and Path(name).is_file()):
+        return
+    raise ValueError(
+        f"hierarchy: expected one of {', '.join(known)} (configs/hierarchies/) or the path of "
+        f"a .yaml file, got {name!r}"
+    )
 
 
 def load_robot_config(filename: str | Path = CONFIGS_DIR / "robot.yaml") -> RobotConfig:

@@ -92,7 +92,11 @@ def test_lower_above_upper_names_the_joint(tmp_path):
     with pytest.raises(ConfigError) as e:
         load_typed(RobotConfig, path)
     message = str(e.value)
-    assert str(path) in message and "left_arm_4.position: lower 1.49 > upper -2.3" in message
+    assert (
+        str(path) in message
+        and "left_arm_4.position: expected [lower, upper] with lower <= upper, got lower 1.49"
+        in message
+    )
 
 
 def test_wrong_joint_order_and_bad_home_are_rejected(tmp_path):
@@ -104,7 +108,9 @@ def test_wrong_joint_order_and_bad_home_are_rejected(tmp_path):
     )
     with pytest.raises(ConfigError, match="joints: expected the joints"):
         load_typed(RobotConfig, _write(tmp_path, swapped))
-    with pytest.raises(ConfigError, match=r"home\.left_arm_1: 2\.0 outside the limits"):
+    with pytest.raises(
+        ConfigError, match=r"home\.left_arm_1: expected a position within the limits .* got 2\.0"
+    ):
         load_typed(
             RobotConfig, _write(tmp_path, text.replace("left_arm_1: 0.7", "left_arm_1: 2.0"))
         )
@@ -120,3 +126,24 @@ def test_invalid_yaml_and_bad_overrides(tmp_path):
     with pytest.raises(ConfigError, match="unknown scenario 'no_such'"):
         load_scenario("no_such")
     assert load_scenario("home_pose", ["station.time_step=0.001"]).station.time_step == 0.001
+
+
+def test_set_reads_exponent_floats_as_drakes_loader_does():
+    """YAML 1.1 (PyYAML) reads 1e9 as a string; Drake's loader, and so --set, as a number."""
+    scenario = load_scenario("home_pose", ["duration=2e-1", "station.time_step=1E-3"])
+    assert (scenario.duration, scenario.station.time_step) == (0.2, 0.001)
+    assert load_scenario("home_pose", ["recording_fps=+3e1"]).recording_fps == 30.0
+    with pytest.raises(
+        ConfigError, match=r"duration: expected a positive time .* got 1000000000000.0"
+    ):
+        load_scenario("home_pose", ["duration=1e12"])
+
+
+def test_an_override_error_names_the_override_that_caused_it():
+    """The file is blamed only for its own errors; among overrides, the one after which the
+    error appears (a later override that fixes an earlier one is no error at all)."""
+    with pytest.raises(ConfigError) as e:
+        load_scenario("home_pose", ["duration=1.0", "ft_filter.cutoff_hz=60", "duration=2.0"])
+    assert str(e.value).startswith("--set ft_filter.cutoff_hz (over "), e.value
+    fixed = ["ft_filter.warmup_time=0.2", "ft_filter.zero_time=0.1"]  # invalid after the first
+    assert load_scenario("home_pose", fixed).ft_filter.zero_time == 0.1

@@ -2,6 +2,7 @@
 bad values name the key, and the defaults are the constants the diagram used to hard-code."""
 
 import dataclasses
+import time
 
 import numpy as np
 import pytest
@@ -249,3 +250,38 @@ def test_the_base_is_parked_while_harvesting_unless_the_scenario_frees_it():
     np.testing.assert_allclose(_base_speed_limits(free), expected)
     with pytest.raises(ConfigError, match=r"harvest.held: unknown commanded velocity 'base_w'"):
         load_scenario(HARVEST, ["harvest.held=[base_w]"])
+
+
+def _old_pairwise_xs(vineyard):
+    """The random bunches' x as the row was drawn before the sorted-gap check: every pair's
+    gap, O(n²) per draw."""
+    spec = vineyard.random_bunches
+    rng = np.random.default_rng(spec.seed)
+    listed = [b.peduncle_top[0] for b in vineyard.bunches]
+    for _ in range(1000):
+        xs = rng.uniform(*spec.x_range, size=spec.count)
+        every = np.concatenate((listed, xs))
+        gaps = np.abs(every[:, None] - every[None, :])
+        np.fill_diagonal(gaps, np.inf)
+        if len(every) < 2 or gaps.min() >= spec.min_spacing:
+            return sorted(float(x) for x in xs)
+    return None
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_random_rows_are_the_rows_the_pairwise_check_drew(seed):
+    vineyard = load_scenario(
+        "random_row_harvest", [f"vineyard.random_bunches.seed={seed}"]
+    ).vineyard
+    drawn = [b.peduncle_top[0] for b in vineyard.layout() if b.name.startswith("random_")]
+    assert drawn == _old_pairwise_xs(vineyard)
+
+
+def test_the_largest_random_row_draws_at_once_and_one_that_cannot_fit_fails_at_once():
+    start = time.monotonic()
+    full = ["vineyard.bunches=[]", "vineyard.random_bunches.count=100"]
+    row = load_scenario("home_pose", [*full, "vineyard.random_bunches.min_spacing=0.0"])
+    assert len(row.vineyard.layout()) == 100
+    with pytest.raises(ConfigError, match="random_bunches: cannot place 100 bunches 0.01 m apart"):
+        load_scenario("home_pose", [*full, "vineyard.random_bunches.min_spacing=0.01"])
+    assert time.monotonic() - start < 10
