@@ -29,7 +29,7 @@ import sys
 from pathlib import Path
 
 from canopies_drake.config import CONFIGS_DIR, ConfigError
-from canopies_drake.run_folder import RunFolderError
+from canopies_drake.run_folder import RunFolderError, check_name
 from canopies_drake.scenarios import load_scenario
 
 #: Exit status of a run stopped by Ctrl-C (128 + SIGINT, as shells report it).
@@ -48,8 +48,16 @@ def add_overrides_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line and status 2, as all bad input is.
+    Its subparsers are of this class too (``add_subparsers`` makes them of the parent's)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="canopies-drake", description=__doc__.split("\n")[0])
+    parser = _Parser(prog="canopies-drake", description=__doc__.split("\n")[0])
     commands = parser.add_subparsers(dest="command", required=True)
     run = commands.add_parser("run", help="simulate a scenario and write a run folder")
     run.add_argument("scenario", help="scenario name (configs/scenarios/NAME.yaml) or YAML path")
@@ -77,8 +85,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     diagram.add_argument("scenario", help="scenario name or YAML path")
     diagram.add_argument("--out", default=None, help="output .dot file (default: stdout)")
+    # Checked here, not by argparse, so that a bad one is one line (no usage).
     diagram.add_argument(
-        "--depth", type=int, default=1, help="subsystem depth to expand (1: the layers)"
+        "--depth", default="1", metavar="N", help="subsystem depth to expand (1: the layers)"
     )
     add_overrides_argument(diagram)
     campaign = commands.add_parser(
@@ -117,8 +126,9 @@ def _error(message) -> int:
 def _write_diagram(args) -> str:
     from canopies_drake.diagram import build_harvest_diagram
 
+    depth = _integer("--depth", args.depth, minimum=0)
     scenario = load_scenario(args.scenario, args.overrides)
-    dot = build_harvest_diagram(scenario).diagram.GetGraphvizString(max_depth=args.depth)
+    dot = build_harvest_diagram(scenario).diagram.GetGraphvizString(max_depth=depth)
     if args.out is None:
         return dot
     path = Path(args.out)
@@ -238,8 +248,21 @@ class ProgressBar:
         self._stream.flush()
 
 
+def _check_run_name(name: str | None) -> None:
+    if name is None:
+        return
+    try:
+        check_name(name)
+    except ValueError:
+        raise ConfigError(
+            f"--name: expected a run folder name, one path component not starting with '.', "
+            f"got {name!r}"
+        ) from None
+
+
 def _run(args) -> int:
     try:
+        _check_run_name(args.name)
         scenario = load_scenario(args.scenario, args.overrides)
         from canopies_drake.runner import RunInterrupted, run  # Drake only when needed
     except ConfigError as e:
@@ -249,7 +272,7 @@ def _run(args) -> int:
         from pydrake.geometry import Meshcat
 
         meshcat = Meshcat()
-        print(f"meshcat: {meshcat.web_url()} (open it to watch the run)", flush=True)
+        _print(f"meshcat: {meshcat.web_url()} (open it to watch the run)")
     bar = None if args.no_progress or not sys.stderr.isatty() else ProgressBar()
     try:
         folder = run(
@@ -273,10 +296,13 @@ def _run(args) -> int:
         return EXIT_INTERRUPTED
     if bar is not None:
         bar.close()
-    print(f"run folder: {folder}")
-    print(f"  summary:   {folder / 'summary.json'}  (canopies-drake report {folder})")
+    lines = [
+        f"run folder: {folder}",
+        f"  summary:   {folder / 'summary.json'}  (canopies-drake report {folder})",
+    ]
     if not args.no_recording:
-        print(f"  recording: {folder / 'recording.html'} (open in a browser)")
+        lines.append(f"  recording: {folder / 'recording.html'} (open in a browser)")
+    _print("\n".join(lines))
     if args.meshcat and sys.stdin.isatty():
         input("Meshcat stays up until you press Enter ")
     return 0
@@ -305,6 +331,16 @@ class CampaignProgressLine:
     def close(self) -> None:
         self._stream.write("\n")
         self._stream.flush()
+
+
+def _integer(option: str, text: str, minimum: int) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or value < minimum:
+        raise ConfigError(f"{option}: expected an integer >= {minimum}, got {text!r}")
+    return value
 
 
 def _positive(option: str, text: str | None) -> int | None:
@@ -358,12 +394,11 @@ def _campaign(args) -> int:
     if bar is not None:
         bar.close()
     failed = outcome.rows - outcome.passed
-    print(
+    return _print(
         f"campaign: {outcome.rows} runs ({outcome.passed} passed, {failed} failed, "
-        f"{outcome.errors} with an error; {outcome.session} run now)"
+        f"{outcome.errors} with an error; {outcome.session} run now)\n"
+        f"  results: {outcome.table}"
     )
-    print(f"  results: {outcome.table}")
-    return 0
 
 
 def _print(text: str) -> int:
@@ -382,8 +417,7 @@ def _print(text: str) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "list":
-        print(scenario_list())
-        return 0
+        return _print(scenario_list())
     if args.command == "report":
         from canopies_drake.analysis import RunDataError
 
@@ -394,10 +428,10 @@ def main(argv: list[str] | None = None) -> int:
         return _print(text)
     if args.command == "diagram":
         try:
-            print(_write_diagram(args))
+            text = _write_diagram(args)
         except (ConfigError, OSError) as e:
             return _error(e)
-        return 0
+        return _print(text)
     if args.command == "campaign":
         return _campaign(args)
     return _run(args)

@@ -61,7 +61,9 @@ def _timestamp() -> str:
     return time.strftime("%Y%m%d-%H%M%S")
 
 
-def _check_name(name: str) -> None:
+def check_name(name: str) -> None:
+    """Raises ValueError unless ``name`` can name a run folder: one path component, not hidden
+    (``.x``, ``..``) and not empty."""
     if not name or name.startswith(".") or Path(name).name != name:
         raise ValueError(
             f"run folder name must be a single non-hidden path component, got {name!r}"
@@ -168,7 +170,7 @@ class RunFolder:
         """
         parent = Path(parent_dir).absolute()
         if name is not None:
-            _check_name(name)
+            check_name(name)
         _make_parent(parent)
         default_base = None
         if name is None:

@@ -1,6 +1,10 @@
 """The command line: a run writes a complete folder; bad input is one clear error, no folder."""
 
 import json
+import shlex
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -57,6 +61,107 @@ def test_bad_input_is_one_clear_error_and_no_folder(tmp_path, capsys, argv, mess
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
     assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
+
+
+HOME = str(CONFIGS_DIR / "scenarios" / "home_pose.yaml")
+
+#: Input that once gave a traceback, ran silently with NaN, tripped a Drake assertion, hung, or
+#: was refused for the wrong reason or blamed on the wrong argument (issue 14, section 3): each
+#: is one line naming the argument or the key, and the expected form.
+BAD_RUNS = [
+    (["--name", "../x"], "--name: expected a run folder name, one path component"),
+    (["--name", ".hidden"], "--name: expected a run folder name"),
+    (["--name", ""], "--name: expected a run folder name"),
+    (["--set", "vineyard.post_xs=[]"], "vineyard.post_xs: expected 2..100 posts"),
+    (["--set", "vineyard.cane_height=.nan"], "vineyard.cane_height: expected a finite number"),
+    (
+        ["--set", "vineyard.bunches=[{name: b, peduncle_top: [.nan, 0.8, 1.6]}]"],
+        "vineyard.bunches[0].peduncle_top[0]: expected a finite number, got nan",
+    ),
+    (
+        ["--set", "station.wrist_ft.force_noise_std=.nan"],
+        "station.wrist_ft.force_noise_std: expected a finite number, got nan",
+    ),
+    (["--set", "station.wrist_ft.seed=-1"], "station.wrist_ft.seed: expected an integer 0.."),
+    (["--set", "recording_fps=.inf"], "recording_fps: expected a finite number, got inf"),
+    (["--set", "hierarchy=nope"], "hierarchy: expected one of figure10_admittance, "),
+    (["--set", "initial_base_pose=[.nan,0,0]"], "initial_base_pose[0]: expected a finite number"),
+    (["--set", "station.servo.arm=[.nan,1]"], "station.servo.arm[0]: expected a finite number"),
+    (
+        ["--set", "vineyard.random_bunches.count=10000"],
+        "vineyard.random_bunches.count: expected an integer 0..100 bunches, got 10000",
+    ),
+    (["--set", "duration=.inf"], "duration: expected a finite number, got inf"),
+    # Numbers to Drake's loader and so to --set (YAML 1.1 made them strings), out of range here.
+    (["--set", "duration=1e9"], "duration: expected a positive time in s, from station.time_step"),
+    (["--set", "duration=1e6"], "to 3600, got 1000000.0"),
+    (["--set", "duration=1e-9"], "to 3600, got 1e-09"),
+    (["--set", "duration=-5"], "duration: expected a positive time in s"),
+]
+
+
+@pytest.mark.parametrize("extra, message", BAD_RUNS, ids=[" ".join(a) for a, _ in BAD_RUNS])
+def test_each_bad_run_argument_is_one_line_status_2_and_no_folder(tmp_path, capsys, extra, message):
+    runs = tmp_path / "runs"
+    start = time.monotonic()
+    assert main(["run", "home_pose", "--out", str(runs), "--no-recording", *extra]) == 2
+    assert time.monotonic() - start < 30  # refused up front: no draw, no simulation
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err, err
+    if extra[0] == "--set":  # the --set argument is blamed, not the scenario file under it
+        key = extra[1].partition("=")[0]
+        assert err.startswith(f"canopies-drake: error: --set {key} (over {HOME}): "), err
+    assert not runs.exists() or not any(runs.iterdir())
+
+
+@pytest.mark.parametrize("scenario", ["home_pose", "semi_autonomous_harvest", "safety_validation"])
+def test_an_unknown_hierarchy_is_refused_for_every_experiment(tmp_path, capsys, scenario):
+    runs = tmp_path / "runs"
+    assert main(["run", scenario, "--out", str(runs), "--set", "hierarchy=figure99"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "hierarchy: expected one of " in err and "'figure99'" in err
+    assert not runs.exists() or not any(runs.iterdir())
+
+
+@pytest.mark.parametrize("depth", ["-1", "one"])
+def test_a_bad_diagram_depth_is_one_line_and_no_file(tmp_path, capsys, depth):
+    out = tmp_path / "d.dot"
+    assert main(["diagram", "home_pose", "--depth", depth, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err == f"canopies-drake: error: --depth: expected an integer >= 0, got {depth!r}\n"
+    assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["run"], "canopies-drake run: error: the following arguments are required: scenario"),
+        (["run", "home_pose", "--bogus"], "canopies-drake: error: unrecognized arguments: --bogus"),
+        (["campaign"], "canopies-drake campaign: error: the following arguments are required"),
+        (["fly"], "canopies-drake: error: argument command: invalid choice: 'fly'"),
+    ],
+)
+def test_a_usage_error_is_one_line_and_status_2(capsys, argv, message):
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and err.count("\n") == 1 and err.startswith(message), err
+
+
+def test_report_into_a_reader_that_stops_is_quiet_and_status_0(tmp_path):
+    """``report DIR | head -1``: the reader closes the pipe after a line; more than a pipe's
+    buffer (64 KiB) of report is still to come, and writing it must not raise."""
+    argv = ["run", "home_pose", "--out", str(tmp_path), "--name", "r", "--no-recording"]
+    assert main(argv + ["--set", "duration=0.2"]) == 0
+    with (tmp_path / "r" / "events.jsonl").open("a") as f:
+        for i in range(2000):
+            f.write(json.dumps({"time": 0.1 * i, "kind": "transition", "phase": "detect"}) + "\n")
+    report = shlex.join([sys.executable, "-m", "canopies_drake.cli", "report", str(tmp_path / "r")])
+    done = subprocess.run(
+        ["bash", "-o", "pipefail", "-c", f"{report} | head -1"], capture_output=True, text=True
+    )
+    assert done.returncode == 0 and done.stderr == "", done.stderr
+    assert done.stdout == "r: PASS ()\n"
 
 
 def test_unwritable_out_is_one_clear_error(tmp_path, capsys):
