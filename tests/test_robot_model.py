@@ -33,3 +33,26 @@ def test_index_maps_put_each_named_joint_where_drake_has_it():
         assert joint.GetOnePosition(context) == (k + 1) * 0.01, name
     assert len(set(iv)) == len(iv)
     np.testing.assert_array_equal(home_positions(robot, (1.0, 2.0, 0.5))[:3], [1.0, 2.0, 0.5])
+
+
+def test_frame_poses_are_drakes():
+    """FramePoses (the systems' fast poses) against the station's own plant at random q."""
+    from canopies_drake.robot_model import robot_index_map
+    from canopies_drake.scenarios import load_scenario
+    from canopies_drake.station.sim_station import make_simulated_station
+
+    robot = load_robot_config()
+    station = make_simulated_station(load_scenario("home_pose"), robot)
+    plant, instance = station.plant, station.robot
+    context = plant.CreateDefaultContext()
+    iq, _ = robot_index_map(plant, instance, MEASURED_JOINTS)
+    poses = FramePoses(robot, ("left_tcp", "right_tool_link"))
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        q = home_positions(robot) + rng.normal(scale=0.2, size=19)
+        q_robot = plant.GetPositions(context, instance)
+        q_robot[iq] = q
+        plant.SetPositions(context, instance, q_robot)
+        for X, name in zip(poses.poses(q), poses.frame_names, strict=True):
+            expected = plant.GetFrameByName(name, instance).CalcPoseInWorld(context)
+            np.testing.assert_allclose(X, expected.GetAsMatrix4(), atol=1e-12)

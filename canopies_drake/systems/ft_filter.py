@@ -37,8 +37,8 @@ toward σ (1.05 σ̂ after 20 s still): the detector keeps its sensitivity witho
 contacts a short window gives. The ``thresholds`` the filter is built with hold until it has zeroed,
 and for good if the robot never held still for a window of ``_MIN_ZERO_SAMPLES``.
 
-A tick runs at the sensor rate, so the wrist pose comes from numba forward kinematics
-(:class:`WristKinematics`) and the arithmetic from one numba kernel over the
+The wrist pose comes from Drake's kinematics on the shared robot model
+(:class:`WristKinematics`) and each tick's arithmetic from one numba kernel over the
 :mod:`canopies_drake.ft_filter` steps.
 """
 
