@@ -8,8 +8,9 @@ check its semantics (limits ordered, sizes right); it raises ``ValueError`` nami
 relative to itself and this module prefixes the file and the path (or, when the ``--set``
 overrides made the config invalid, the ``--set`` argument at fault).
 
-A number in a config is finite: NaN and ±inf are refused where the YAML is read, except in the
-fields a dataclass names in its class attribute ``INFINITE_OK`` (a joint without a limit). A
+A number in a config is finite: after a dataclass's ``validate()`` (whose own message, with the
+field's range, comes first), NaN and ±inf are refused in its fields, except in those it names
+in its class attribute ``INFINITE_OK`` (a joint without a limit). A
 ``--set`` value is read with YAML 1.2's floats (``1e9``, ``1E-9``), as Drake's loader reads
 them; PyYAML's YAML 1.1 takes them for strings, and so does this module in a file, where such a
 number is refused with one line (the campaign spec's hint depends on it).
@@ -68,9 +69,8 @@ def _describe(tp) -> str:
     )
 
 
-def _check(tp, value, path: str, infinite_ok: bool = False) -> None:
-    """Raises ConfigError if raw YAML ``value`` cannot be read as type ``tp`` (a number: a
-    finite one, or ±inf too with ``infinite_ok``)."""
+def _check(tp, value, path: str) -> None:
+    """Raises ConfigError if raw YAML ``value`` cannot be read as type ``tp``."""
     where = path or "(top level)"
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
@@ -86,14 +86,14 @@ def _check(tp, value, path: str, infinite_ok: bool = False) -> None:
             if key not in hints:
                 known = ", ".join(hints)
                 raise ConfigError(f"{_join(path, key)}: unknown key (known keys: {known})")
-            _check(hints[key], item, _join(path, key), key in getattr(tp, "INFINITE_OK", ()))
+            _check(hints[key], item, _join(path, key))
         return
     if origin in (list, tuple):
         if not isinstance(value, list):
             raise ConfigError(f"{where}: expected {_describe(tp)}, got {value!r}")
         (inner, *_) = typing.get_args(tp)
         for i, item in enumerate(value):
-            _check(inner, item, f"{where}[{i}]", infinite_ok)
+            _check(inner, item, f"{where}[{i}]")
         return
     if origin is dict:
         if not isinstance(value, dict):
@@ -110,14 +110,8 @@ def _check(tp, value, path: str, infinite_ok: bool = False) -> None:
     }.get(tp, True)
     if not ok:
         raise ConfigError(f"{where}: expected {_describe(tp)}, got {value!r}")
-    if tp is float and not _finite_number(value, infinite_ok):
+    if tp is float and isinstance(value, int) and abs(value) > 1e308:  # no float holds it
         raise ConfigError(f"{where}: expected a finite number, got {value!r}")
-
-
-def _finite_number(value, infinite_ok: bool) -> bool:
-    if isinstance(value, int):
-        return abs(value) <= 1e308  # an int beyond a float's range is no float
-    return math.isfinite(value) or (infinite_ok and math.isinf(value))
 
 
 def _join(path: str, key: str) -> str:
@@ -137,6 +131,24 @@ def _validate(obj, path: str) -> None:
             obj.validate()
         except ValueError as e:
             raise ConfigError(f"{_join(path, str(e)) if path else e}") from None
+    allowed = getattr(type(obj), "INFINITE_OK", ())
+    for f in dataclasses.fields(obj):
+        for where, value in _numbers(getattr(obj, f.name), _join(path, f.name)):
+            if not (math.isfinite(value) or (f.name in allowed and math.isinf(value))):
+                raise ConfigError(f"{where}: expected a finite number, got {value}")
+
+
+def _numbers(value, where: str):
+    """(path, value) of the floats of a field: itself, its lists' and its mappings' items (a
+    dataclass among them is validated on its own)."""
+    if isinstance(value, float):
+        yield where, value
+    elif isinstance(value, list):
+        for i, item in enumerate(value):
+            yield from _numbers(item, f"{where}[{i}]")
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            yield from _numbers(item, _join(where, str(key)))
 
 
 def load_typed(schema, filename: str | Path, *, defaults=None, overrides: list[str] = ()):

@@ -392,7 +392,7 @@ class WristFTConfig:
         require_vector("bias", self.bias, 6, -MAX_FORCE, MAX_FORCE, form="[fx fy fz tx ty tz]")
         for i in range(3, 6):
             require_in(f"bias[{i}]", self.bias[i], -MAX_TORQUE, MAX_TORQUE, "N·m")
-        if not (self.force_noise_std >= 0 and self.torque_noise_std >= 0):
+        if self.force_noise_std < 0 or self.torque_noise_std < 0:
             raise ValueError(
                 "force_noise_std/torque_noise_std: expected >= 0, got "
                 f"{self.force_noise_std}, {self.torque_noise_std}"

@@ -73,25 +73,37 @@ BAD_RUNS = [
     (["--name", ".hidden"], "--name: expected a run folder name"),
     (["--name", ""], "--name: expected a run folder name"),
     (["--set", "vineyard.post_xs=[]"], "vineyard.post_xs: expected 2..100 posts"),
-    (["--set", "vineyard.cane_height=.nan"], "vineyard.cane_height: expected a finite number"),
+    (
+        ["--set", "vineyard.cane_height=.nan"],
+        "vineyard.cane_height: expected a height in (0, post_height = 2.1] m, got nan",
+    ),
     (
         ["--set", "vineyard.bunches=[{name: b, peduncle_top: [.nan, 0.8, 1.6]}]"],
-        "vineyard.bunches[0].peduncle_top[0]: expected a finite number, got nan",
+        "vineyard.bunches[0].b.peduncle_top[0]: expected a number in [-100, 100] m, got nan",
     ),
     (
         ["--set", "station.wrist_ft.force_noise_std=.nan"],
-        "station.wrist_ft.force_noise_std: expected a finite number, got nan",
+        "station.wrist_ft.force_noise_std: expected a number in [0, 100] N, got nan",
     ),
     (["--set", "station.wrist_ft.seed=-1"], "station.wrist_ft.seed: expected an integer 0.."),
-    (["--set", "recording_fps=.inf"], "recording_fps: expected a finite number, got inf"),
+    (
+        ["--set", "recording_fps=.inf"],
+        "recording_fps: expected a frame rate in (0, 1 / station.time_step = 100] Hz, got inf",
+    ),
     (["--set", "hierarchy=nope"], "hierarchy: expected one of figure10_admittance, "),
-    (["--set", "initial_base_pose=[.nan,0,0]"], "initial_base_pose[0]: expected a finite number"),
-    (["--set", "station.servo.arm=[.nan,1]"], "station.servo.arm[0]: expected a finite number"),
+    (
+        ["--set", "initial_base_pose=[.nan,0,0]"],
+        "initial_base_pose[0]: expected a number in [-100, 100]",
+    ),
+    (
+        ["--set", "station.servo.arm=[.nan,1]"],
+        "station.servo.arm[0]: expected a number in (0, 1e+08], got nan",
+    ),
     (
         ["--set", "vineyard.random_bunches.count=10000"],
         "vineyard.random_bunches.count: expected an integer 0..100 bunches, got 10000",
     ),
-    (["--set", "duration=.inf"], "duration: expected a finite number, got inf"),
+    (["--set", "duration=.inf"], "duration: expected a positive time in s, from station.time_step"),
     # Numbers to Drake's loader and so to --set (YAML 1.1 made them strings), out of range here.
     (["--set", "duration=1e9"], "duration: expected a positive time in s, from station.time_step"),
     (["--set", "duration=1e6"], "to 3600, got 1000000.0"),
