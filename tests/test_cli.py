@@ -162,9 +162,12 @@ def test_a_usage_error_is_one_line_and_status_2(capsys, argv, message):
 
 def test_report_into_a_reader_that_stops_is_quiet_and_status_0(tmp_path):
     """``report DIR | head -1``: the reader closes the pipe after a line; more than a pipe's
-    buffer (64 KiB) of report is still to come, and writing it must not raise."""
+    buffer (64 KiB) of report is still to come, and writing it must not raise. (The run's
+    summary.json is JSON: no NaN, which an unchecked noise std once put there.)"""
     argv = ["run", "home_pose", "--out", str(tmp_path), "--name", "r", "--no-recording"]
     assert main(argv + ["--set", "duration=0.2"]) == 0
+    summary = (tmp_path / "r" / "summary.json").read_text()
+    json.loads(summary, parse_constant=lambda c: pytest.fail(f"{c} in summary.json: not JSON"))
     with (tmp_path / "r" / "events.jsonl").open("a") as f:
         for i in range(2000):
             f.write(json.dumps({"time": 0.1 * i, "kind": "transition", "phase": "detect"}) + "\n")
