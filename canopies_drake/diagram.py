@@ -118,6 +118,31 @@ def home_tcp_in_base(robot: RobotConfig) -> dict:
     }
 
 
+def _add_ft_filters(builder, scenario: Scenario, robot: RobotConfig, S) -> dict:
+    """Both wrist F/T filters on the station ``S``'s wrench and joint outputs, compensating the
+    model's tools, thresholds from the configured noise until they zero, sampling once per
+    plant step (the reaction wrench changes no more often); by side."""
+    model = robot_model(robot)
+    filters = {}
+    for s in SIDES:
+        f = filters[s] = builder.AddNamedSystem(
+            f"ft_filter_{s}",
+            WristFTFilter(
+                robot,
+                s,
+                nominal_payload(model.plant, model.instance, s),
+                noise_thresholds(scenario, scenario.ft_filter),
+                scenario.ft_filter,
+                period=scenario.station.time_step,
+            ),
+        )
+        builder.Connect(S.GetOutputPort(f"wrench_S_{s}"), f.GetInputPort("wrench_S"))
+        builder.Connect(
+            S.GetOutputPort("joint_position_measured"), f.GetInputPort("joint_position_measured")
+        )
+    return filters
+
+
 def _add_logging(builder, scenario, S, ctrl, ee, trajectory, filters, operator, extra, meshcat):
     """Loggers (every ``LOG_PERIOD``) of the signals a run folder keeps, plus ``extra``, and,
     when ``meshcat`` is given, a Meshcat visualizer of the station's scene and the
@@ -240,23 +265,7 @@ def build_harvest_diagram(
     trajectory = builder.AddNamedSystem(
         "trajectory_generator", TrajectoryGenerator(period=controller.period)
     )
-    ft_config = scenario.ft_filter
-    filters = {}
-    for s in SIDES:
-        f = filters[s] = builder.AddNamedSystem(
-            f"ft_filter_{s}",
-            WristFTFilter(
-                robot,
-                s,
-                nominal_payload(robot_plant, robot_instance, s),
-                noise_thresholds(scenario, ft_config),
-                ft_config,
-                # Once per plant step: the reaction wrench changes no more often.
-                period=scenario.station.time_step,
-            ),
-        )
-        builder.Connect(S.GetOutputPort(f"wrench_S_{s}"), f.GetInputPort("wrench_S"))
-        builder.Connect(q, f.GetInputPort("joint_position_measured"))
+    filters = _add_ft_filters(builder, scenario, robot, S)
 
     scale = _velocity_scale(scenario, scenario.harvest.held)
     ctrl = builder.AddNamedSystem(
@@ -428,25 +437,11 @@ def build_lab_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Har
     )
     zeros = builder.AddNamedSystem("zeros", ConstantVectorSource(np.zeros(2)))
     builder.Connect(zeros.get_output_port(), S.GetInputPort("head_position_command"))
-    ft_config = scenario.ft_filter
-    filters = {}
+    filters = _add_ft_filters(builder, scenario, robot, S)
     for s in SIDES:
-        f = filters[s] = builder.AddNamedSystem(
-            f"ft_filter_{s}",
-            WristFTFilter(
-                robot,
-                s,
-                nominal_payload(station.plant, station.robot, s),
-                noise_thresholds(scenario, ft_config),
-                ft_config,
-                # Once per plant step: the reaction wrench changes no more often.
-                period=scenario.station.time_step,
-            ),
-        )
-        builder.Connect(S.GetOutputPort(f"wrench_S_{s}"), f.GetInputPort("wrench_S"))
-        builder.Connect(q, f.GetInputPort("joint_position_measured"))
         builder.Connect(
-            f.GetOutputPort("wrench_W_external"), ctrl.GetInputPort(f"wrench_W_external_{s}")
+            filters[s].GetOutputPort("wrench_W_external"),
+            ctrl.GetInputPort(f"wrench_W_external_{s}"),
         )
         X = ee.GetOutputPort(f"X_WE_measured_{s}")
         builder.Connect(X, trajectory.GetInputPort(f"X_WE_measured_{s}"))
