@@ -118,6 +118,17 @@ class Phase(enum.IntEnum):
     DONE = 13
 
 
+#: The phases that wait for a trajectory to end (or ``motion_timeout``).
+_MOTION_PHASES = (
+    Phase.MOVE_TO_VIEW,
+    Phase.PRE_GRASP,
+    Phase.GRASP,
+    Phase.PRE_RELEASE,
+    Phase.RELEASE,
+    Phase.HOME,
+)
+
+
 @dataclass(frozen=True)
 class Event:
     """One FSM event: ``kind`` (``transition``, ``help_request``, ``grasp``, ``cut``,
@@ -246,6 +257,16 @@ class HarvestFSM(LeafSystem):
         self._config = config
         self._home_B = home_tcp_B
         self._torso_B = np.asarray(torso_B, float)
+        # Per phase, what an update does there (motion phases: _step_motion; DONE: nothing).
+        self._handlers = {
+            Phase.DETECT_HEAD: self._step_detect,
+            Phase.DETECT_WRIST: self._step_detect,
+            Phase.ASK_HUMAN: self._step_ask_human,
+            Phase.GUIDED: self._step_guided,
+            Phase.CLOSE_GRIPPER: self._step_close_gripper,
+            Phase.CUT: self._step_cut,
+            Phase.OPEN_GRIPPER: self._step_open_gripper,
+        }
         self._q = self.DeclareVectorInputPort("joint_position_measured", 19)
         self._X = {
             s: self.DeclareAbstractInputPort(
@@ -480,126 +501,139 @@ class HarvestFSM(LeafSystem):
         state.get_mutable_abstract_state(self._slot).set_value(s)
 
     def _step(self, context, s: _State, t: float) -> _State:
-        c = self._config
+        """One update: the current phase's handler (a phase without one waits: DONE)."""
         elapsed = t - s.since
-        phase = s.phase
-        motion_phases = (
-            Phase.MOVE_TO_VIEW,
-            Phase.PRE_GRASP,
-            Phase.GRASP,
-            Phase.PRE_RELEASE,
-            Phase.RELEASE,
-            Phase.HOME,
-        )
-        if phase in motion_phases and elapsed > c.motion_timeout:
-            if phase == Phase.HOME:
+        if s.phase in _MOTION_PHASES:
+            return self._step_motion(context, s, t, elapsed)
+        handler = self._handlers.get(s.phase)
+        return s if handler is None else handler(context, s, t, elapsed)
+
+    def _step_motion(self, context, s: _State, t: float, elapsed: float) -> _State:
+        """A motion phase: its timeout, else on arrival the next phase's start."""
+        c = self._config
+        if elapsed > c.motion_timeout:
+            if s.phase == Phase.HOME:
                 return self._enter(s, t, Phase.DONE, "motion_timeout")
-            if phase == Phase.MOVE_TO_VIEW:  # not reachable in time: the next viewpoint
+            if s.phase == Phase.MOVE_TO_VIEW:  # not reachable in time: the next viewpoint
                 s = self._enter(s, t, Phase.MOVE_TO_VIEW, "view_timeout")
                 return self._next_view(s, t, detail={})
             return self._abandon(context, s, t, "motion_timeout")
+        if not self._motion_done(context, s):
+            return s
+        if s.phase == Phase.MOVE_TO_VIEW:
+            s = self._request_perception(s)
+            return self._enter(s, t, Phase.DETECT_WRIST, detail={"view": s.views[0][0]})
+        if s.phase == Phase.PRE_GRASP:
+            s = self._move(s, s.side, [s.grasp])
+            return self._enter(s, t, Phase.GRASP)
+        if s.phase == Phase.GRASP:
+            s = self._set_tool(s, grip=1.0)
+            return self._enter(s, t, Phase.CLOSE_GRIPPER)
+        if s.phase == Phase.PRE_RELEASE:
+            X_WB = self._base(context)
+            p = X_WB @ np.asarray(c.box_release_B)
+            quat = carried_toward(s.grasp[1], p, X_WB @ self._torso_B)
+            s = self._move(s, s.side, [(p, quat)])
+            return self._enter(s, t, Phase.RELEASE)
+        if s.phase == Phase.RELEASE:
+            s = self._set_tool(s, grip=0.0)
+            return self._enter(s, t, Phase.OPEN_GRIPPER)
+        # HOME: look for the next bunch.
+        s = self._request_perception(s)
+        return self._enter(s, t, Phase.DETECT_HEAD)
 
-        if phase == Phase.DETECT_HEAD and s.perception_id == 1:
+    def _step_detect(self, context, s: _State, t: float, elapsed: float) -> _State:
+        """DETECT_HEAD and DETECT_WRIST: wait for the answer (or time out), then act on it."""
+        c = self._config
+        if s.phase == Phase.DETECT_HEAD and s.perception_id == 1:
             # Request 1 (at start-up) only warms the renderer up while the head turns to the
             # row; the first real detection is request 2, once the head has settled.
             if t < c.head_settle_time:
                 return s
             return dataclasses.replace(self._request_perception(s), since=t)
-        if phase in (Phase.DETECT_HEAD, Phase.DETECT_WRIST):
-            answer = self._answer(context, s)
-            if answer is None:
-                if elapsed > c.perception_timeout:
-                    if phase == Phase.DETECT_HEAD:
-                        return self._enter(s, t, Phase.DONE, "perception_timeout")
-                    return self._abandon(context, s, t, "perception_timeout")
-                return s
-            if phase == Phase.DETECT_HEAD:
-                return self._choose_bunch(context, s, t, answer)
-            found = [d for d in answer if d.bunch == s.bunch and d.peduncle_found]
-            if found:
-                return self._start_grasp(context, s, t, found[0], "wrist", view=s.views[0][0])
-            seen = [d.confidence for d in answer if d.bunch == s.bunch]
-            return self._next_view(s, t, detail={"confidence": float(max(seen, default=0.0))})
-
-        if phase == Phase.ASK_HUMAN:  # asking again: the request dropped for one update
-            return self._ask_help(s, t, "guided_timeout: asking again")
-        if phase == Phase.GUIDED:
-            if elapsed > c.guided_timeout:
-                if s.help_attempts < c.help_attempts:
-                    s = dataclasses.replace(s, help=False)  # an edge the operator sees
-                    return self._enter(s, t, Phase.ASK_HUMAN, "guided_timeout")
-                return self._abandon(context, s, t, "guided_timeout")
-            if s.guided_from is None:
-                p = self._X[s.side].Eval(context).translation()
-                s = dataclasses.replace(s, guided_from=tuple(p))
-            if self._contact[s.side].Eval(context)[0] > 0.5:
-                # A contact counts once the tool has been moved: a transient on the wrist as
-                # the arm settles into guided mode is not the operator's hand.
-                seen = s.contact_seen or self._moved_from(context, s) >= c.guided_min_travel
-                return dataclasses.replace(s, contact_seen=seen, no_contact_since=-1.0)
-            if not s.contact_seen:
-                return s
-            since = s.no_contact_since if s.no_contact_since >= 0 else t
-            s = dataclasses.replace(s, no_contact_since=since)
-            if t - since < c.no_contact_time:
-                return s
-            X = self._X[s.side].Eval(context)
-            grasp = (X.translation().copy(), rotation_to_quaternion(X.rotation().matrix()))
-            s = dataclasses.replace(s, grasp=grasp, help=False)
-            s = self._set_mode(s, False)
-            s = self._move(s, s.side, [grasp], from_measured=True)
-            s = self._set_tool(s, grip=1.0)
-            return self._enter(
-                s, t, Phase.CLOSE_GRIPPER, "guided_end", detail={"no_contact_s": t - since}
-            )
-
-        if phase in motion_phases:
-            if not self._motion_done(context, s):
-                return s
-            if phase == Phase.MOVE_TO_VIEW:
-                s = self._request_perception(s)
-                return self._enter(s, t, Phase.DETECT_WRIST, detail={"view": s.views[0][0]})
-            if phase == Phase.PRE_GRASP:
-                s = self._move(s, s.side, [s.grasp])
-                return self._enter(s, t, Phase.GRASP)
-            if phase == Phase.GRASP:
-                s = self._set_tool(s, grip=1.0)
-                return self._enter(s, t, Phase.CLOSE_GRIPPER)
-            if phase == Phase.PRE_RELEASE:
-                X_WB = self._base(context)
-                p = X_WB @ np.asarray(c.box_release_B)
-                quat = carried_toward(s.grasp[1], p, X_WB @ self._torso_B)
-                s = self._move(s, s.side, [(p, quat)])
-                return self._enter(s, t, Phase.RELEASE)
-            if phase == Phase.RELEASE:
-                s = self._set_tool(s, grip=0.0)
-                return self._enter(s, t, Phase.OPEN_GRIPPER)
-            # HOME: look for the next bunch.
-            s = self._request_perception(s)
-            return self._enter(s, t, Phase.DETECT_HEAD)
-
-        if phase == Phase.CLOSE_GRIPPER and elapsed >= c.grip_time:
-            s = self._set_tool(s, cut=1.0)
-            s = self._enter(s, t, Phase.CUT, "grasp")
+        answer = self._answer(context, s)
+        if answer is None:
+            if elapsed > c.perception_timeout:
+                if s.phase == Phase.DETECT_HEAD:
+                    return self._enter(s, t, Phase.DONE, "perception_timeout")
+                return self._abandon(context, s, t, "perception_timeout")
             return s
-        if phase == Phase.CUT and elapsed >= c.cut_time:
-            s = self._set_tool(s, cut=0.0)
-            # The bunch's mass is unknown: the F/T filter weighs it (NaN) below the TCP.
-            s = self._set_payload(s, (math.nan, 0.0, 0.0, 0.0))
-            X_WB = self._base(context)
-            p_pre = X_WB @ np.asarray(c.box_pre_release_B)
-            p_grasp, quat = s.grasp
-            torso_W = X_WB @ self._torso_B
-            _, z = approach_pose(p_grasp, torso_W)
-            retract = (p_grasp - c.pre_grasp_distance * z, quat)
-            s = self._move(s, s.side, [retract, (p_pre, carried_toward(quat, p_pre, torso_W))])
-            return self._enter(s, t, Phase.PRE_RELEASE, "cut")
-        if phase == Phase.OPEN_GRIPPER and elapsed >= c.release_time:
-            s = self._set_payload(s, (0.0, 0.0, 0.0, 0.0))
-            s = dataclasses.replace(s, finished=s.finished + (s.bunch,))
-            s = self._move(s, s.side, [self._home_W(context, s.side)])
-            return self._enter(s, t, Phase.HOME, "release")
-        return s
+        if s.phase == Phase.DETECT_HEAD:
+            return self._choose_bunch(context, s, t, answer)
+        found = [d for d in answer if d.bunch == s.bunch and d.peduncle_found]
+        if found:
+            return self._start_grasp(context, s, t, found[0], "wrist", view=s.views[0][0])
+        seen = [d.confidence for d in answer if d.bunch == s.bunch]
+        return self._next_view(s, t, detail={"confidence": float(max(seen, default=0.0))})
+
+    def _step_ask_human(self, context, s: _State, t: float, elapsed: float) -> _State:
+        """Asking again: the request dropped for one update."""
+        return self._ask_help(s, t, "guided_timeout: asking again")
+
+    def _step_guided(self, context, s: _State, t: float, elapsed: float) -> _State:
+        """GUIDED: ask again or skip on timeout; else wait for the operator's contact and then
+        ``no_contact_time`` without it, and take the tool's pose as the grasp (module
+        docstring)."""
+        c = self._config
+        if elapsed > c.guided_timeout:
+            if s.help_attempts < c.help_attempts:
+                s = dataclasses.replace(s, help=False)  # an edge the operator sees
+                return self._enter(s, t, Phase.ASK_HUMAN, "guided_timeout")
+            return self._abandon(context, s, t, "guided_timeout")
+        if s.guided_from is None:
+            p = self._X[s.side].Eval(context).translation()
+            s = dataclasses.replace(s, guided_from=tuple(p))
+        if self._contact[s.side].Eval(context)[0] > 0.5:
+            # A contact counts once the tool has been moved: a transient on the wrist as the
+            # arm settles into guided mode is not the operator's hand.
+            seen = s.contact_seen or self._moved_from(context, s) >= c.guided_min_travel
+            return dataclasses.replace(s, contact_seen=seen, no_contact_since=-1.0)
+        if not s.contact_seen:
+            return s
+        since = s.no_contact_since if s.no_contact_since >= 0 else t
+        s = dataclasses.replace(s, no_contact_since=since)
+        if t - since < c.no_contact_time:
+            return s
+        X = self._X[s.side].Eval(context)
+        grasp = (X.translation().copy(), rotation_to_quaternion(X.rotation().matrix()))
+        s = dataclasses.replace(s, grasp=grasp, help=False)
+        s = self._set_mode(s, False)
+        s = self._move(s, s.side, [grasp], from_measured=True)
+        s = self._set_tool(s, grip=1.0)
+        return self._enter(
+            s, t, Phase.CLOSE_GRIPPER, "guided_end", detail={"no_contact_s": t - since}
+        )
+
+    def _step_close_gripper(self, context, s: _State, t: float, elapsed: float) -> _State:
+        if elapsed < self._config.grip_time:
+            return s
+        s = self._set_tool(s, cut=1.0)
+        return self._enter(s, t, Phase.CUT, "grasp")
+
+    def _step_cut(self, context, s: _State, t: float, elapsed: float) -> _State:
+        """After the cut: retract along the approach, then to over the box."""
+        c = self._config
+        if elapsed < c.cut_time:
+            return s
+        s = self._set_tool(s, cut=0.0)
+        # The bunch's mass is unknown: the F/T filter weighs it (NaN) below the TCP.
+        s = self._set_payload(s, (math.nan, 0.0, 0.0, 0.0))
+        X_WB = self._base(context)
+        p_pre = X_WB @ np.asarray(c.box_pre_release_B)
+        p_grasp, quat = s.grasp
+        torso_W = X_WB @ self._torso_B
+        _, z = approach_pose(p_grasp, torso_W)
+        retract = (p_grasp - c.pre_grasp_distance * z, quat)
+        s = self._move(s, s.side, [retract, (p_pre, carried_toward(quat, p_pre, torso_W))])
+        return self._enter(s, t, Phase.PRE_RELEASE, "cut")
+
+    def _step_open_gripper(self, context, s: _State, t: float, elapsed: float) -> _State:
+        if elapsed < self._config.release_time:
+            return s
+        s = self._set_payload(s, (0.0, 0.0, 0.0, 0.0))
+        s = dataclasses.replace(s, finished=s.finished + (s.bunch,))
+        s = self._move(s, s.side, [self._home_W(context, s.side)])
+        return self._enter(s, t, Phase.HOME, "release")
 
     def _choose_bunch(self, context, s: _State, t: float, detections) -> _State:
         todo = [d for d in detections if d.bunch not in s.finished]
