@@ -40,7 +40,7 @@ from collections import defaultdict
 
 from pydrake.systems.analysis import Simulator
 
-from canopies_drake.cli import add_overrides_argument
+from canopies_drake.config import add_overrides_argument
 from canopies_drake.diagram import build_harvest_diagram
 from canopies_drake.runner import frozen_heap
 from canopies_drake.scenarios import load_scenario

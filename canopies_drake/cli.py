@@ -28,24 +28,12 @@ import os
 import sys
 from pathlib import Path
 
-from canopies_drake.config import CONFIGS_DIR, ConfigError
+from canopies_drake.config import CONFIGS_DIR, ConfigError, add_overrides_argument
 from canopies_drake.run_folder import RunFolderError, check_name
 from canopies_drake.scenarios import load_scenario
 
 #: Exit status of a run stopped by Ctrl-C (128 + SIGINT, as shells report it).
 EXIT_INTERRUPTED = 130
-
-
-def add_overrides_argument(parser: argparse.ArgumentParser) -> None:
-    """Adds ``--set KEY=VALUE`` (repeatable, into ``overrides``), as every command here has."""
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario field (YAML value)",
-    )
 
 
 class _Parser(argparse.ArgumentParser):

@@ -18,6 +18,7 @@ number is refused with one line (the campaign spec's hint depends on it).
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
 import re
@@ -240,3 +241,15 @@ def check_interval(name: str, interval: list[float]) -> None:
 def to_yaml(obj) -> str:
     """Serialises a config dataclass to YAML that ``load_typed`` reads back."""
     return yaml.safe_dump(dataclasses.asdict(obj), sort_keys=False)
+
+
+def add_overrides_argument(parser: argparse.ArgumentParser) -> None:
+    """Adds ``--set KEY=VALUE`` (repeatable, into ``overrides``), as every command here has."""
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario field (YAML value)",
+    )

@@ -37,8 +37,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.lcm import LcmPublisherSystem, LcmSubscriberSystem
 from pydrake.systems.primitives import Multiplexer
 
-from canopies_drake.cli import add_overrides_argument
-from canopies_drake.config import ConfigError
+from canopies_drake.config import ConfigError, add_overrides_argument
 from canopies_drake.joint_order import NUM_COMMANDED, SIDES
 from canopies_drake.scenarios import RobotConfig, Scenario, load_scenario, resolve
 from canopies_drake.station.hardware import (
