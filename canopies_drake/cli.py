@@ -112,11 +112,11 @@ def _error(message) -> int:
 
 
 def _write_diagram(args) -> str:
-    from canopies_drake.diagram import build_harvest_diagram
+    from canopies_drake.runner import build_diagram
 
     depth = _integer("--depth", args.depth, minimum=0)
     scenario = load_scenario(args.scenario, args.overrides)
-    dot = build_harvest_diagram(scenario).diagram.GetGraphvizString(max_depth=depth)
+    dot = build_diagram(scenario).diagram.GetGraphvizString(max_depth=depth)
     if args.out is None:
         return dot
     path = Path(args.out)

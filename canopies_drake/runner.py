@@ -113,7 +113,39 @@ def _hold_diagram(scenario: Scenario, meshcat: Meshcat | None):
         )
     }
     visualizer = _visualizer(builder, station.diagram, scenario, meshcat)
-    return builder.Build(), station, loggers, visualizer, None
+    return Built(builder.Build(), station, loggers, visualizer)
+
+
+@dataclass
+class Built:
+    """The diagram a run simulates, and the handles it reads: the station's, the loggers by
+    name, the visualizer (None without Meshcat), the FSM (harvest runs) and the builder's
+    whole result (harvest and lab runs)."""
+
+    diagram: Diagram
+    station: Station
+    loggers: dict
+    visualizer: MeshcatVisualizer | None
+    fsm: object = None
+    harvest: object = None
+
+
+def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Built:
+    """The diagram :func:`simulate` runs for ``scenario``, by its experiment: the harvest
+    (:func:`canopies_drake.diagram.build_harvest_diagram`), a lab validation
+    (:func:`canopies_drake.diagram.build_lab_diagram`) or the station holding still (hold).
+    ``canopies-drake diagram`` draws this one."""
+    if scenario.experiment == "harvest":
+        from canopies_drake.diagram import build_harvest_diagram
+
+        h = build_harvest_diagram(scenario, meshcat)
+        return Built(h.diagram, h.station, h.loggers, h.visualizer, h.systems["harvest_fsm"], h)
+    if scenario.experiment == "lab":
+        from canopies_drake.diagram import build_lab_diagram
+
+        h = build_lab_diagram(scenario, meshcat)
+        return Built(h.diagram, h.station, h.loggers, h.visualizer, None, h)
+    return _hold_diagram(scenario, meshcat)
 
 
 @contextlib.contextmanager
@@ -164,21 +196,14 @@ def simulate(
     simulation at real time). A Ctrl-C or exception during the simulation ends it early and is
     returned in :attr:`Run.interruption`, with the summary of what was logged."""
     robot, _ = resolve(scenario)
-    if scenario.experiment == "harvest":
-        from canopies_drake.diagram import build_harvest_diagram
-
-        h = build_harvest_diagram(scenario, meshcat)
-        diagram, station, loggers, visualizer = h.diagram, h.station, h.loggers, h.visualizer
-        fsm = h.systems["harvest_fsm"]
-    elif scenario.experiment == "lab":
-        from canopies_drake.diagram import build_lab_diagram
-
-        h = build_lab_diagram(scenario, meshcat)
-        diagram, station, loggers, visualizer = h.diagram, h.station, h.loggers, h.visualizer
-        fsm = None
-    else:
-        diagram, station, loggers, visualizer, fsm = _hold_diagram(scenario, meshcat)
-        h = None
+    built = build_diagram(scenario, meshcat)
+    diagram, station, loggers, visualizer = (
+        built.diagram,
+        built.station,
+        built.loggers,
+        built.visualizer,
+    )
+    h, fsm = built.harvest, built.fsm
     simulator = Simulator(diagram)
     if live:
         simulator.set_target_realtime_rate(1.0)

@@ -14,7 +14,7 @@ from canopies_drake import cli
 from canopies_drake.analysis import load_run
 from canopies_drake.cli import main
 from canopies_drake.config import CONFIGS_DIR, load_typed
-from canopies_drake.scenarios import Scenario
+from canopies_drake.scenarios import Scenario, load_scenario
 
 
 def test_run_writes_a_complete_run_folder(tmp_path, capsys):
@@ -196,9 +196,28 @@ def test_bad_robot_file_named_by_the_scenario_fails_before_a_folder(tmp_path, ca
     assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
 
 
+@pytest.mark.parametrize("name", sorted(p.stem for p in (CONFIGS_DIR / "scenarios").glob("*.yaml")))
+def test_diagram_draws_the_diagram_run_builds(tmp_path, name):
+    """Every scenario's drawing has the systems of the diagram ``run`` simulates, and only
+    the experiment's: no FSM in a lab or hold run, no controller in a hold run."""
+    from canopies_drake.runner import build_diagram
+
+    out = tmp_path / "d.dot"
+    assert main(["diagram", name, "--out", str(out), "--set", "perception=scripted"]) == 0
+    dot = out.read_text()
+    built = build_diagram(load_scenario(name, ["perception=scripted"])).diagram
+    # Systems named by the builders (a default name holds the system's address, new each build).
+    names = [system.get_name() for system in built.GetSystems() if "@" not in system.get_name()]
+    assert names and all(n in dot for n in names), [n for n in names if n not in dot]
+    experiment = load_scenario(name).experiment
+    assert ("harvest_fsm" in dot) == (experiment == "harvest")
+    assert ("hqp_controller" in dot) == (experiment != "hold")
+
+
 def test_diagram_writes_the_graphviz_of_every_layer(tmp_path, capsys):
     out = tmp_path / "harvest.dot"
-    assert main(["diagram", "home_pose", "--out", str(out), "--set", "perception=scripted"]) == 0
+    args = ["diagram", "semi_autonomous_harvest", "--out", str(out), "--set", "perception=scripted"]
+    assert main(args) == 0
     dot = out.read_text()
     assert dot.startswith("digraph")
     for layer in (
