@@ -35,6 +35,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
 
+from canopies_drake.bunch_geometry import bunch_mass_properties
 from canopies_drake.config import CONFIGS_DIR, to_yaml
 from canopies_drake.joint_order import COMMANDED_VELOCITIES, HEAD_JOINTS, MEASURED_JOINTS, SIDES
 from canopies_drake.robot_model import home_positions
@@ -313,12 +314,18 @@ def _figures(scenario, robot, station, context, arrays, events, h) -> dict:
     return {"max_home_deviation": deviation, "verdict": {"pass": deviation < 0.01}}
 
 
-def _bunch_in_box(station: Station, context, index: int) -> bool:
+def bunch_in_box(station: Station, context, index: int) -> bool:
+    """Whether bunch ``index`` lies in the collecting box: its centre of mass inside the box's
+    0.40 x 0.50 m floor and below its 0.35 m rim height (box frame). The centre of mass, not
+    the peduncle frame: a bunch that tips over in the box lies with its stem (which has no
+    collision geometry) through the floor, its peduncle frame 6 cm under it."""
     plant = station.plant
     pc = plant.GetMyContextFromRoot(context)
-    bunch = plant.GetBodyByName("peduncle", station.bunches[index].model_instance)
+    handle = station.bunches[index]
+    bunch = plant.GetBodyByName("peduncle", handle.model_instance)
+    com_P, _ = bunch_mass_properties(handle.config)
     box = plant.GetFrameByName("collecting_box").CalcPoseInWorld(pc)
-    p = box.inverse() @ bunch.EvalPoseInWorld(pc).translation()
+    p = box.inverse() @ (bunch.EvalPoseInWorld(pc) @ com_P)
     return bool(abs(p[0]) < 0.2 and abs(p[1]) < 0.25 and 0.0 < p[2] < 0.35)
 
 
@@ -420,7 +427,7 @@ def help_sequence_ok(kinds: list[str]) -> bool:
 def _harvest_summary(scenario, robot, station, context, arrays, events, h) -> dict:
     figures = _safety_figures(robot, context, arrays, h)
     kinds = [e["kind"] for e in events]
-    in_box = [_bunch_in_box(station, context, i) for i in range(len(station.bunches))]
+    in_box = [bunch_in_box(station, context, i) for i in range(len(station.bunches))]
     verdict = {
         "bunches_in_box": int(sum(in_box)),
         "all_bunches_in_box": bool(all(in_box)) if in_box else False,

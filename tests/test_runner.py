@@ -3,6 +3,7 @@ request, then its guided phase, then a cut) and the frozen heap around a simulat
 
 import gc
 
+import numpy as np
 import pytest
 
 from canopies_drake.runner import frozen_heap, help_sequence_ok
@@ -63,3 +64,35 @@ def test_fault_figures_count_onsets_and_the_time_stopped():
     assert figures["protective_stops"] == 2
     assert figures["protective_stop_s"] == 1.5 + 1.0  # the last stop runs to the end
     assert figures["stopped_at_end"]
+
+
+@pytest.mark.parametrize(
+    "where, upside_down, inside",
+    [
+        ((0.05, -0.1, 0.25), False, True),  # hanging upright over the floor
+        ((-0.12, 0.166, -0.06), True, True),  # tipped over: the stem through the floor
+        ((0.0, 0.0, 0.60), False, False),  # still above the rim
+        ((0.0, 0.40, 0.25), False, False),  # beside the box
+    ],
+)
+def test_a_bunch_counts_in_the_box_by_its_centre_of_mass(where, upside_down, inside):
+    """Seen in the field campaign: a bunch dropped in the box tipped over and came to rest
+    upside down with its peduncle frame 6 cm under the floor (the stem has no collision
+    geometry); the verdict counted it out."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    from canopies_drake.runner import bunch_in_box
+    from canopies_drake.scenarios import BunchConfig, load_robot_config, load_scenario
+    from canopies_drake.station.sim_station import make_simulated_station
+
+    scenario = load_scenario("home_pose")
+    scenario.vineyard.bunches = [BunchConfig("b", [0.2, 0.78, 1.6], mass=0.4)]
+    station = make_simulated_station(scenario, load_robot_config())
+    context = station.diagram.CreateDefaultContext()
+    plant = station.plant
+    pc = plant.GetMyMutableContextFromRoot(context)
+    X_WB = plant.GetFrameByName("collecting_box").CalcPoseInWorld(pc)
+    turn = RollPitchYaw(np.pi if upside_down else 0.0, 0.0, 0.0)
+    body = plant.GetBodyByName("peduncle", station.bunches[0].model_instance)
+    plant.SetFreeBodyPose(pc, body, X_WB @ RigidTransform(turn, where))
+    assert bunch_in_box(station, context, 0) == inside

@@ -5,6 +5,7 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from canopies_drake.diagram import build_harvest_diagram
+from canopies_drake.runner import bunch_in_box
 from canopies_drake.scenarios import load_scenario
 from canopies_drake.systems.harvest_fsm import Phase
 
@@ -24,14 +25,6 @@ def _harvest(until: Phase, seconds: float):
         if Phase(int(fsm.GetOutputPort("fsm_phase").Eval(fsm_context)[0])) == until:
             break
     return h, context, [(e.kind, e.phase) for e in fsm.GetOutputPort("events").Eval(fsm_context)]
-
-
-def _bunch_in_box(h, context):
-    plant = h.station.plant
-    pc = plant.GetMyContextFromRoot(context)
-    bunch = plant.GetBodyByName("peduncle", h.station.bunches[0].model_instance)
-    box = plant.GetFrameByName("collecting_box").CalcPoseInWorld(pc)
-    return box.inverse() @ bunch.EvalPoseInWorld(pc).translation()
 
 
 def test_autonomous_grasp_and_cut_in_the_full_diagram():
@@ -58,5 +51,4 @@ def test_autonomous_grasp_and_cut_in_the_full_diagram():
 def test_full_autonomous_cycle_puts_the_bunch_in_the_box():
     h, context, events = _harvest(Phase.DONE, 30.0)
     assert ("release", "home") in events and events[-1] == ("no_bunch_left", "done")
-    p = _bunch_in_box(h, context)
-    assert abs(p[0]) < 0.2 and abs(p[1]) < 0.25 and 0.0 < p[2] < 0.3
+    assert bunch_in_box(h.station, context, 0)
