@@ -14,17 +14,10 @@ from canopies_drake.robot_model import home_positions, make_parser
 from canopies_drake.scenarios import BunchConfig, load_robot_config, load_scenario
 from canopies_drake.station.attachments import _spring_damper
 from canopies_drake.station.sim_station import make_simulated_station
+from tests.station.twin import INPUT_SIZES
 
 G = 9.81
 TOOL_MASS = 0.65
-INPUTS = {
-    "joint_velocity_command": 18,
-    "head_position_command": 2,
-    "tool_command_left": 2,
-    "tool_command_right": 2,
-    "wrench_external_W_left": 6,
-    "wrench_external_W_right": 6,
-}
 
 
 class Rig:
@@ -36,7 +29,7 @@ class Rig:
         self.context = self.diagram.CreateDefaultContext()
         self.inputs = {
             n: self.diagram.GetInputPort(n).FixValue(self.context, np.zeros(k))
-            for n, k in INPUTS.items()
+            for n, k in INPUT_SIZES.items()
         }
         if q0 is not None:
             self.station.set_robot_positions(self.context, q0)
