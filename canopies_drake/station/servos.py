@@ -3,11 +3,14 @@
 The 18 commanded velocities (see :mod:`canopies_drake.joint_order`) are saturated at the
 hardware limits and integrated into a position reference q_ref, which the plant's built-in joint
 PD (SAP, implicit) tracks together with the velocity: τ = kp (q_ref − q) + kd (v_cmd − v). q_ref is
-kept within ``max_tracking_error`` of the measured q, so a blocked joint pushes with a bounded
-torque instead of winding up. q_ref is not clipped at the position limits: the plant's joint
-limits are the physical stops, and a reference stuck at a limit would leave a loaded joint
-sagging short of it, where the controller's limit CBF still sees room to move. The unicycle
-base maps (v, ω) to planar rates with the measured yaw θ:
+kept within e_max = min(``max_tracking_error``, effort limit / kp) of where q will be at the end
+of the plant's step (q + h·v: the PD is implicit): a blocked joint pushes with a bounded torque
+instead of winding up, and a drive at its effort limit (the wrist's 10 N·m over its 1 kg·m²
+reflected inertia follows at most ~9 rad/s²) builds no lag that it would later make up by
+overshooting its velocity limit (anti-windup). q_ref is not clipped at the position limits: the
+plant's joint limits are the physical stops, and a reference stuck at a limit would leave a
+loaded joint sagging short of it, where the controller's limit CBF still sees room to move.
+The unicycle base maps (v, ω) to planar rates with the measured yaw θ:
 ẋ = v cos θ, ẏ = v sin θ, yaw rate = ω;
 the stiff x/y servos then forbid lateral slip, as the tracks do. Head joints follow position
 commands; each tool's command is [gripper closure, cutter closure] in [0, 1] (0 open).
@@ -71,10 +74,10 @@ class VelocityServo(LeafSystem):
     ):
         super().__init__()
         self._period = period
-        self._max_error = max_tracking_error
         self._v_lo = np.asarray(velocity_lower, float)
         self._v_hi = np.asarray(velocity_upper, float)
-        self._iq, _ = robot_index_map(plant, robot_instance, MEASURED_JOINTS)
+        self._iq, iv = robot_index_map(plant, robot_instance, MEASURED_JOINTS)
+        self._iv = iv + plant.num_positions(robot_instance)  # in the robot state [q; v]
         self._head_limits = np.array(
             [
                 [
@@ -91,6 +94,13 @@ class VelocityServo(LeafSystem):
         names = [a.joint().name() for a in actuators]
         act_q = robot_index_map(plant, robot_instance, names)[0]
         self._act_from_measured = np.array([names.index(n) for n in MEASURED_JOINTS])
+        # Anti-windup: no more position error than the drive's effort limit can act on.
+        self._max_error = np.array(
+            [
+                min(max_tracking_error, a.effort_limit() / a.get_controller_gains().p)
+                for a in (actuators[i] for i in self._act_from_measured)
+            ]
+        )
         self._act_head = np.array([names.index(n) for n in HEAD_JOINTS])
         # Per side: the actuators of finger a, finger b and the cutter.
         self._act_tool = np.array([[names.index(n) for n in TOOL_JOINTS[s]] for s in SIDES])
@@ -118,6 +128,7 @@ class VelocityServo(LeafSystem):
             self._command.Eval(context),
             self._state.Eval(context),
             self._iq,
+            self._iv,
             self._v_lo,
             self._v_hi,
             self._period,
@@ -200,10 +211,11 @@ def _joint_rates(u, yaw, v_lo, v_hi) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _integrate_reference(q_ref, u, x, iq, v_lo, v_hi, period, max_error, out):
-    """out = q_ref + period · (the joint rates of command ``u``), clamped to ``max_error`` of
-    the measured q (``x`` is the robot state)."""
+def _integrate_reference(q_ref, u, x, iq, iv, v_lo, v_hi, period, max_error, out):
+    """out = q_ref + period · (the joint rates of command ``u``), each clamped to its
+    ``max_error`` of q one period ahead at the measured velocity (``x`` is the robot state
+    [q; v]): the plant's PD is implicit and acts on the position at the end of its step."""
     rates = _joint_rates(u, x[iq[2]], v_lo, v_hi)
     for i in range(len(q_ref)):
-        q = x[iq[i]]
-        out[i] = min(max(q_ref[i] + period * rates[i], q - max_error), q + max_error)
+        q = x[iq[i]] + period * x[iv[i]]
+        out[i] = min(max(q_ref[i] + period * rates[i], q - max_error[i]), q + max_error[i])

@@ -247,3 +247,26 @@ def test_attachment_springs_are_backward_euler_and_stable_at_large_steps():
     fine_implicit, _ = _spring_run(omega, 1e-4, implicit=True, seconds=0.2)
     fine_explicit, _ = _spring_run(omega, 1e-4, implicit=False, seconds=0.2)
     np.testing.assert_allclose(fine_implicit, fine_explicit, atol=1e-4)
+
+
+@pytest.mark.parametrize("joint", ["right_arm_7", "right_arm_1", "torso_yaw"])
+def test_a_ramp_at_the_controllers_rate_limit_does_not_overshoot_the_velocity_limit(joint):
+    """The controller's fastest command (a reversal at its rate limit, up to 0.95 of the
+    velocity limit) is followed without overshoot past the limit, also where the drive
+    saturates: the wrist's 10 N·m over its 1 kg·m² reflected inertia cannot follow the
+    9.75 rad/s² ramp, and its reference must not wind up meanwhile (field run 54 measured
+    right_arm_7 at 1.147x its limit)."""
+    robot = load_robot_config()
+    rig = Rig(quiet_scenario(), robot)
+    k = COMMANDED_VELOCITIES.index(joint)
+    limit = robot.limit(joint).velocity[1]
+    rate = limit / 0.2  # controller.acceleration_time
+    command = np.zeros(18)
+    peak = 0.0
+    for i in range(80):
+        command[k] = max(0.5 * limit - rate * 0.01 * i, -0.95 * limit)
+        rig.set("joint_velocity_command", command)
+        rig.advance(0.01)
+        peak = max(peak, abs(rig.out("joint_velocity_measured")[k + 1]))
+    assert peak <= 1.0 * limit
+    assert peak >= 0.9 * limit
