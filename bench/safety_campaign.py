@@ -70,13 +70,14 @@ class _Kinematic:
     """Per-process state of the kinematic rollouts: one controller per hierarchy."""
 
     def __init__(self):
+        from canopies_drake.controller_config import load_controller_config
         from canopies_drake.hqp.controller import HQPController
         from canopies_drake.hqp.hierarchy import build_hierarchy, load_hierarchy_config
         from canopies_drake.hqp.solver import HierarchicalQP
         from canopies_drake.kinematics import RobotKinematics
+        from canopies_drake.robot_config import load_robot_config
         from canopies_drake.robot_model import home_positions
         from canopies_drake.safety_audit import SafetyAudit
-        from canopies_drake.scenarios import load_controller_config, load_robot_config
 
         self.robot, self.controller = load_robot_config(), load_controller_config()
         self.kin = RobotKinematics(self.robot)

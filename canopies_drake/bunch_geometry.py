@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from canopies_drake.scenarios import BunchConfig
+from canopies_drake.station_config import BunchConfig
 
 PEDUNCLE_LENGTH = 0.06  # m, from the cane to the top of the berries
 PEDUNCLE_RADIUS = 0.006  # m, the stem cylinder

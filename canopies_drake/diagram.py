@@ -20,11 +20,13 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
 
 from canopies_drake.bunch_geometry import P_PG
+from canopies_drake.controller_config import FTFilterConfig
 from canopies_drake.ft_filter import ContactThresholds, PayloadEstimate
 from canopies_drake.joint_order import COMMANDED_VELOCITIES, MEASURED_JOINTS, SIDES
 from canopies_drake.kinematics import RobotKinematics
+from canopies_drake.robot_config import RobotConfig
 from canopies_drake.robot_model import home_positions, robot_index_map, robot_model
-from canopies_drake.scenarios import FTFilterConfig, RobotConfig, Scenario, resolve
+from canopies_drake.scenarios import Scenario, resolve
 from canopies_drake.spatial import rotation_to_quaternion
 from canopies_drake.station.hardware import make_hardware_interface
 from canopies_drake.station.sim_station import Station, make_simulated_station

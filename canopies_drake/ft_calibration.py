@@ -24,7 +24,8 @@ from canopies_drake.ft_filter import (
     identify_payload,
 )
 from canopies_drake.joint_order import arm_slice
-from canopies_drake.scenarios import RobotConfig, Scenario
+from canopies_drake.robot_config import RobotConfig
+from canopies_drake.scenarios import Scenario
 from canopies_drake.station.sim_station import make_simulated_station
 from canopies_drake.systems.ft_filter import WristFTFilter, WristKinematics
 

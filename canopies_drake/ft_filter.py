@@ -55,7 +55,7 @@ import numba
 import numpy as np
 
 # The scenario's ``ft_filter``; canopies_drake.systems.ft_filter imports it from here too.
-from canopies_drake.scenarios import FTFilterConfig
+from canopies_drake.controller_config import FTFilterConfig
 from canopies_drake.spatial import skew
 
 #: Gravity in W (m/s²), the station's.

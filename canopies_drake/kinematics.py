@@ -30,8 +30,8 @@ import numba
 import numpy as np
 
 from canopies_drake.joint_order import HEAD_JOINTS, MEASURED_JOINTS
+from canopies_drake.robot_config import RobotConfig
 from canopies_drake.robot_model import robot_model
-from canopies_drake.scenarios import RobotConfig
 from canopies_drake.spatial import skew
 
 

@@ -25,7 +25,7 @@ from pydrake.multibody.tree import ModelInstanceIndex
 
 from canopies_drake.config import REPO_ROOT
 from canopies_drake.joint_order import MEASURED_JOINTS
-from canopies_drake.scenarios import RobotConfig
+from canopies_drake.robot_config import RobotConfig
 
 MODELS_DIR = REPO_ROOT / "models"
 

@@ -506,7 +506,7 @@ def rest_times(pushes, duration: float) -> list[float]:
 
 def _lab_summary(scenario, robot, context, arrays, h) -> dict:
     """Section 6.1's claims as figures and a verdict (see each kind's docstring in
-    :class:`canopies_drake.scenarios.LabConfig`)."""
+    :class:`canopies_drake.experiment_config.LabConfig`)."""
     figures = _safety_figures(robot, context, arrays, h)
     verdict = {"safety_respected": figures.pop("safety_respected")}
     kind = scenario.lab.kind

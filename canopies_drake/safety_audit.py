@@ -18,9 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from canopies_drake.controller_config import ControllerConfig
 from canopies_drake.joint_order import HEAD_JOINTS, MEASURED_JOINTS
+from canopies_drake.robot_config import RobotConfig
 from canopies_drake.robot_model import robot_model
-from canopies_drake.scenarios import ControllerConfig, RobotConfig
 
 
 @dataclass

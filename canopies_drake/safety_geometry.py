@@ -25,7 +25,8 @@ from pydrake.geometry import (
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 
-from canopies_drake.scenarios import ControllerConfig, RobotConfig
+from canopies_drake.controller_config import ControllerConfig
+from canopies_drake.robot_config import RobotConfig
 
 WALL_RGBA = Rgba(0.0, 0.8, 0.8, 0.35)
 SPHERE_RGBA = Rgba(1.0, 0.85, 0.0, 0.3)

@@ -5,15 +5,9 @@ from pathlib import Path
 import pytest
 
 from canopies_drake.config import CONFIGS_DIR, ConfigError, load_typed
-from canopies_drake.scenarios import (
-    ControllerConfig,
-    RobotConfig,
-    Scenario,
-    load_controller_config,
-    load_robot_config,
-    load_scenario,
-    resolve,
-)
+from canopies_drake.controller_config import ControllerConfig, load_controller_config
+from canopies_drake.robot_config import RobotConfig, load_robot_config
+from canopies_drake.scenarios import Scenario, load_scenario, resolve
 
 TABLE1_ARM_LOWER = [-0.73, -1.45, -2.41, -2.30, -2.42, -2.03, -3.48]
 TABLE1_ARM_UPPER = [1.44, 1.47, 2.41, 1.49, 2.42, 2.03, 1.28]

@@ -5,6 +5,7 @@ import pytest
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.math import RollPitchYaw, RotationMatrix
 
+from canopies_drake.controller_config import FTFilterConfig
 from canopies_drake.ft_filter import (
     GRAVITY_W,
     ContactDetector,
@@ -18,7 +19,6 @@ from canopies_drake.ft_filter import (
     sigma_upper_bound,
     variance_inflation,
 )
-from canopies_drake.scenarios import FTFilterConfig
 
 MASS = 0.8
 COM_S = np.array([0.01, -0.02, -0.07])

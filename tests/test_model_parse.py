@@ -2,11 +2,12 @@
 
 import numpy as np
 
+from canopies_drake.controller_config import load_controller_config
 from canopies_drake.joint_order import HEAD_JOINTS, MEASURED_JOINTS
 from canopies_drake.kinematics import RobotKinematics
+from canopies_drake.robot_config import load_robot_config
 from canopies_drake.robot_model import home_positions, robot_model
 from canopies_drake.safety_audit import SafetyAudit
-from canopies_drake.scenarios import load_controller_config, load_robot_config
 from canopies_drake.systems.end_effectors import FramePoses
 
 

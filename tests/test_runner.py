@@ -81,9 +81,11 @@ def test_a_bunch_counts_in_the_box_by_its_centre_of_mass(where, upside_down, ins
     geometry); the verdict counted it out."""
     from pydrake.math import RigidTransform, RollPitchYaw
 
+    from canopies_drake.robot_config import load_robot_config
     from canopies_drake.runner import bunch_in_box
-    from canopies_drake.scenarios import BunchConfig, load_robot_config, load_scenario
+    from canopies_drake.scenarios import load_scenario
     from canopies_drake.station.sim_station import make_simulated_station
+    from canopies_drake.station_config import BunchConfig
 
     scenario = load_scenario("home_pose")
     scenario.vineyard.bunches = [BunchConfig("b", [0.2, 0.78, 1.6], mass=0.4)]

@@ -3,12 +3,13 @@ own CBF values (numba screw kinematics + task kernels) wherever both are defined
 
 import numpy as np
 
+from canopies_drake.controller_config import load_controller_config
 from canopies_drake.hqp.hierarchy import build_hierarchy, load_hierarchy_config
 from canopies_drake.hqp.tasks import TaskInputs
 from canopies_drake.kinematics import RobotKinematics
+from canopies_drake.robot_config import load_robot_config
 from canopies_drake.robot_model import home_positions
 from canopies_drake.safety_audit import SafetyAudit
-from canopies_drake.scenarios import load_controller_config, load_robot_config
 
 
 def test_the_audit_matches_the_controller_cbf_values_at_random_poses():

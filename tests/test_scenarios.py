@@ -10,16 +10,11 @@ from pydrake.systems.analysis import Simulator
 
 from canopies_drake import diagram
 from canopies_drake.config import ConfigError
+from canopies_drake.controller_config import FTFilterConfig
+from canopies_drake.experiment_config import OperatorConfig
 from canopies_drake.kinematics import RobotKinematics
-from canopies_drake.scenarios import (
-    FTFilterConfig,
-    OperatorConfig,
-    PerceptionConfig,
-    Scenario,
-    load_scenario,
-    resolve,
-    scenario_path,
-)
+from canopies_drake.perception_config import PerceptionConfig
+from canopies_drake.scenarios import Scenario, load_scenario, resolve, scenario_path
 from canopies_drake.systems.ft_filter import WristFTFilter
 
 HARVEST = "semi_autonomous_harvest"  # rendered perception, one occluded bunch

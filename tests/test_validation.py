@@ -16,17 +16,10 @@ import pytest
 import yaml
 
 from canopies_drake.config import ConfigError, load_typed
-from canopies_drake.scenarios import (
-    ControllerConfig,
-    ObstacleConfig,
-    Push,
-    RobotConfig,
-    Scenario,
-    load_controller_config,
-    load_robot_config,
-    load_scenario,
-    scenario_path,
-)
+from canopies_drake.controller_config import ControllerConfig, load_controller_config
+from canopies_drake.experiment_config import Push
+from canopies_drake.robot_config import ObstacleConfig, RobotConfig, load_robot_config
+from canopies_drake.scenarios import Scenario, load_scenario, scenario_path
 from canopies_drake.validation import (
     require_in,
     require_integer,

@@ -83,7 +83,7 @@ def _float(value) -> float | None:
 
 def bunch_columns(layout, events: list[dict], harvest: bool) -> dict:
     """The bunch, help-request and wrist-retry columns of a run whose row has the bunches
-    ``layout`` (:meth:`canopies_drake.scenarios.VineyardConfig.layout`) and the FSM ``events``;
+    ``layout`` (:meth:`canopies_drake.station_config.VineyardConfig.layout`) and the FSM ``events``;
     the counts of events are null unless the run is a ``harvest``. A head-only bunch is an
     occluded one with ``hidden_from == "head"``; a wrist find is a ``pre_grasp`` transition
     whose detection came from ``camera: wrist``."""

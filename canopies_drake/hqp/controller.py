@@ -28,13 +28,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from canopies_drake.controller_config import FaultMonitorConfig
 from canopies_drake.hqp.faults import FaultEvent, FaultMonitor, MonitorState, input_faults
 from canopies_drake.hqp.hierarchy import Hierarchy
 from canopies_drake.hqp.solver import HierarchicalQP, HQPSolution, HQPStatus, LevelStatus
 from canopies_drake.hqp.tasks import Admittance, TaskInputs
 from canopies_drake.joint_order import NUM_COMMANDED, SIDES
 from canopies_drake.kinematics import KinematicState, RobotKinematics, integrate_command
-from canopies_drake.scenarios import FaultMonitorConfig
 
 
 class TickStatus(enum.IntEnum):

@@ -46,8 +46,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from canopies_drake.controller_config import FaultMonitorConfig
 from canopies_drake.joint_order import COMMANDED_VELOCITIES, NUM_COMMANDED
-from canopies_drake.scenarios import FaultMonitorConfig
 
 #: Every fault kind, in the order they are reported.
 FAULT_KINDS = (

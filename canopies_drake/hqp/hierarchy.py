@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from canopies_drake.config import CONFIGS_DIR, load_typed
+from canopies_drake.controller_config import AdmittanceGains, ControllerConfig
 from canopies_drake.hqp.solver import Level
 from canopies_drake.hqp.tasks import (
     Admittance,
@@ -36,7 +37,7 @@ from canopies_drake.hqp.tasks import (
 )
 from canopies_drake.joint_order import SIDES, TORSO_JOINTS
 from canopies_drake.kinematics import KinematicState
-from canopies_drake.scenarios import AdmittanceGains, ControllerConfig, RobotConfig
+from canopies_drake.robot_config import RobotConfig
 
 TASK_NAMES = (
     "joint_limits",

@@ -166,7 +166,7 @@ def _plane_distance_rows(P, J, idx, n, p1, p_F, J_F, A, dist):
 class SelfCollisions(Task):
     """Self-collision avoidance (Eqs. 19–21): each listed point keeps its pair's minimum
     distance from an obstacle point, segment (closest point: capsules, cylinders) or box
-    surface. ``obstacles`` are :class:`~canopies_drake.scenarios.ObstacleConfig`; ``pairs`` is
+    surface. ``obstacles`` are :class:`~canopies_drake.robot_config.ObstacleConfig`; ``pairs`` is
     a list of (obstacle name, point names, minimum distance). All rows are computed at once: a
     point obstacle is a segment whose ends coincide. ``lag`` [s] enforces the rows ahead of the
     servos' lag, ``margin`` [m] that much inside the threshold (:func:`_barrier_bound`).

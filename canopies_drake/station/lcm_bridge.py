@@ -39,7 +39,8 @@ from pydrake.systems.primitives import Multiplexer
 
 from canopies_drake.config import ConfigError, add_overrides_argument
 from canopies_drake.joint_order import NUM_COMMANDED, SIDES
-from canopies_drake.scenarios import RobotConfig, Scenario, load_scenario, resolve
+from canopies_drake.robot_config import RobotConfig
+from canopies_drake.scenarios import Scenario, load_scenario, resolve
 from canopies_drake.station.hardware import (
     COMMAND_COORDS,
     DEFAULT_CHANNEL_PREFIX,

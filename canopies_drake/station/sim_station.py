@@ -51,9 +51,10 @@ from canopies_drake.joint_order import (
     SIDES,
     TORSO_JOINTS,
 )
+from canopies_drake.robot_config import RobotConfig
 from canopies_drake.robot_model import home_positions, make_parser, robot_index_map
 from canopies_drake.safety_geometry import register_safety_geometry
-from canopies_drake.scenarios import RobotConfig, Scenario, resolve
+from canopies_drake.scenarios import Scenario, resolve
 from canopies_drake.station.attachments import BunchAttachments
 from canopies_drake.station.servos import VelocityServo
 from canopies_drake.station.vineyard import BunchHandle, add_vineyard

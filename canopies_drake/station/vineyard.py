@@ -26,7 +26,7 @@ from canopies_drake.bunch_geometry import (
     PEDUNCLE_MASS,
     PEDUNCLE_RADIUS,
 )
-from canopies_drake.scenarios import BunchConfig, VineyardConfig
+from canopies_drake.station_config import BunchConfig, VineyardConfig
 
 #: The leaf in front of an occluded peduncle: its size (m) and its centre's offset from P.
 OCCLUDING_LEAF_SIZE = (0.22, 0.01, 0.20)

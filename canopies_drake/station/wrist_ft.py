@@ -24,7 +24,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from canopies_drake.joint_order import SIDES
-from canopies_drake.scenarios import WristFTConfig
+from canopies_drake.station_config import WristFTConfig
 
 #: Noise samples drawn at once per sensor (one Philox counter value per block).
 NOISE_BLOCK = 1024

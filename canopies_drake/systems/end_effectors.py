@@ -24,8 +24,8 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from canopies_drake.joint_order import MEASURED_JOINTS, SIDES
+from canopies_drake.robot_config import RobotConfig
 from canopies_drake.robot_model import robot_model
-from canopies_drake.scenarios import RobotConfig
 from canopies_drake.spatial import rotation_to_quaternion
 
 

@@ -67,7 +67,7 @@ from canopies_drake.ft_filter import (
     variance_inflation,
 )
 from canopies_drake.joint_order import NUM_MEASURED, SIDES
-from canopies_drake.scenarios import RobotConfig
+from canopies_drake.robot_config import RobotConfig
 from canopies_drake.systems.end_effectors import FramePoses
 
 __all__ = ["WristFTFilter", "WristKinematics"]

@@ -93,8 +93,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.systems.framework import LeafSystem
 
+from canopies_drake.experiment_config import HarvestConfig
 from canopies_drake.joint_order import SIDES
-from canopies_drake.scenarios import HarvestConfig
 from canopies_drake.spatial import rotation_to_quaternion
 from canopies_drake.systems import SharedWhenCopied
 from canopies_drake.systems.perception import Detection, PerceptionRequest, grasp_point_above

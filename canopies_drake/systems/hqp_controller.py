@@ -55,6 +55,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from canopies_drake.controller_config import ControllerConfig
 from canopies_drake.hqp.controller import HQPController
 from canopies_drake.hqp.faults import MonitorState
 from canopies_drake.hqp.hierarchy import build_hierarchy, load_hierarchy_config
@@ -62,7 +63,7 @@ from canopies_drake.hqp.solver import HierarchicalQP
 from canopies_drake.hqp.tasks import EndEffectorReference, TaskInputs
 from canopies_drake.joint_order import HEAD_JOINTS, NUM_COMMANDED, SIDES
 from canopies_drake.kinematics import RobotKinematics
-from canopies_drake.scenarios import ControllerConfig, RobotConfig
+from canopies_drake.robot_config import RobotConfig
 
 AUTONOMOUS, GUIDED = 0, 1
 

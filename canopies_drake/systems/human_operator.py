@@ -13,12 +13,12 @@ the full 15 N from 25 cm away and less closer in. The operator lets go (zero wre
 tool is aligned, |p_target − p_WT| < ``tolerance`` with speed < ``release_speed``, for
 ``release_hold`` without interruption, and stays off until a new help request.
 
-Scripted mode (Section 6.1.2): a list of :class:`~canopies_drake.scenarios.Push` windows,
+Scripted mode (Section 6.1.2): a list of :class:`~canopies_drake.experiment_config.Push` windows,
 applied whether or not help was asked, reproduces the lab test where the operator pushes the
 right tool toward the other arm, the torso/head and the base; :func:`lab_push_sequence` builds
 that sequence.
 
-The configs, :class:`~canopies_drake.scenarios.OperatorConfig` and ``Push``, are typed
+The configs, :class:`~canopies_drake.experiment_config.OperatorConfig` and ``Push``, are typed
 scenario configs (the scenario's ``operator``, ``lab.operator`` and ``lab.pushes``).
 """
 
@@ -30,8 +30,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from canopies_drake.experiment_config import OperatorConfig, Push
 from canopies_drake.joint_order import SIDES
-from canopies_drake.scenarios import OperatorConfig, Push
 
 __all__ = [
     "GUIDING",

@@ -82,7 +82,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageLabel16I, RgbdSensor
 
 from canopies_drake.bunch_geometry import BERRY_RADII, P_PG, PEDUNCLE_LENGTH, PEDUNCLE_RADIUS
-from canopies_drake.scenarios import CAMERAS, CameraConfig, PerceptionConfig, check_camera
+from canopies_drake.perception_config import CAMERAS, CameraConfig, PerceptionConfig, check_camera
 from canopies_drake.systems import SharedWhenCopied
 
 __all__ = [

@@ -4,6 +4,7 @@ same tick, the right event, no exception, and a protective stop that ends by its
 import numpy as np
 import pytest
 
+from canopies_drake.controller_config import FaultMonitorConfig, load_controller_config
 from canopies_drake.hqp import solver as solver_module
 from canopies_drake.hqp.controller import HQPController, TickStatus
 from canopies_drake.hqp.faults import FaultMonitor, MonitorState, measured_rates
@@ -11,8 +12,8 @@ from canopies_drake.hqp.hierarchy import build_hierarchy, command_limits, load_h
 from canopies_drake.hqp.solver import HierarchicalQP
 from canopies_drake.hqp.tasks import EndEffectorReference, TaskInputs
 from canopies_drake.kinematics import RobotKinematics, integrate_command
+from canopies_drake.robot_config import load_robot_config
 from canopies_drake.robot_model import home_positions
-from canopies_drake.scenarios import FaultMonitorConfig, load_controller_config, load_robot_config
 from canopies_drake.spatial import rotation_to_quaternion
 
 T = 0.01

@@ -5,14 +5,15 @@ command jump."""
 import numpy as np
 import pytest
 
+from canopies_drake.controller_config import load_controller_config
 from canopies_drake.hqp.controller import HQPController
 from canopies_drake.hqp.hierarchy import build_hierarchy, command_limits, load_hierarchy_config
 from canopies_drake.hqp.solver import HierarchicalQP
 from canopies_drake.hqp.tasks import EndEffectorReference, TaskInputs
 from canopies_drake.kinematics import RobotKinematics, integrate_command
+from canopies_drake.robot_config import load_robot_config
 from canopies_drake.robot_model import home_positions
 from canopies_drake.safety_audit import SafetyAudit
-from canopies_drake.scenarios import load_controller_config, load_robot_config
 from canopies_drake.spatial import rotation_to_quaternion
 
 SIDES = ("left", "right")

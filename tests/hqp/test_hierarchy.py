@@ -3,11 +3,12 @@
 import pytest
 
 from canopies_drake.config import CONFIGS_DIR, ConfigError
+from canopies_drake.controller_config import load_controller_config
 from canopies_drake.hqp.hierarchy import build_hierarchy, load_hierarchy_config
 from canopies_drake.hqp.tasks import TaskInputs
 from canopies_drake.kinematics import RobotKinematics
+from canopies_drake.robot_config import load_robot_config
 from canopies_drake.robot_model import home_positions
-from canopies_drake.scenarios import load_controller_config, load_robot_config
 
 # Every hierarchy with a tool the operator may guide caps the guided tools' speed right under
 # the joint limits (not in the paper; hqp/limits.py).

@@ -3,13 +3,14 @@
 import numpy as np
 import pytest
 
+from canopies_drake.controller_config import load_controller_config
 from canopies_drake.hqp.hierarchy import command_limits
 from canopies_drake.hqp.limits import _CIRCUMRADIUS, _DIRECTIONS, JointLimits, ToolSpeedLimit
 from canopies_drake.hqp.solver import HierarchicalQP, Level
 from canopies_drake.hqp.tasks import TaskInputs
 from canopies_drake.kinematics import RobotKinematics
+from canopies_drake.robot_config import load_robot_config
 from canopies_drake.robot_model import home_positions
-from canopies_drake.scenarios import load_controller_config, load_robot_config
 
 
 @pytest.fixture(scope="module")

@@ -7,14 +7,15 @@ through its limits, the arms into each other and into the base.
 
 import numpy as np
 
+from canopies_drake.controller_config import load_controller_config
 from canopies_drake.hqp.controller import HQPController
 from canopies_drake.hqp.hierarchy import build_hierarchy, load_hierarchy_config
 from canopies_drake.hqp.solver import HierarchicalQP
 from canopies_drake.hqp.tasks import TaskInputs
 from canopies_drake.kinematics import RobotKinematics
 from canopies_drake.kinematics import integrate_command as advance
+from canopies_drake.robot_config import load_robot_config
 from canopies_drake.robot_model import home_positions
-from canopies_drake.scenarios import load_controller_config, load_robot_config
 
 
 def sinusoid(t):

@@ -4,6 +4,7 @@ make physical sense, and the CBFs keep h >= 0 while a lower level pushes against
 import numpy as np
 import pytest
 
+from canopies_drake.controller_config import load_controller_config
 from canopies_drake.hqp.admittance import _smallest_singular_value_below
 from canopies_drake.hqp.hierarchy import build_hierarchy, load_hierarchy_config
 from canopies_drake.hqp.solver import HierarchicalQP, Level
@@ -17,8 +18,8 @@ from canopies_drake.hqp.tasks import (
 from canopies_drake.joint_order import MEASURED_JOINTS, arm_slice
 from canopies_drake.kinematics import RobotKinematics
 from canopies_drake.kinematics import integrate_command as advance
+from canopies_drake.robot_config import ObstacleConfig, load_robot_config
 from canopies_drake.robot_model import home_positions
-from canopies_drake.scenarios import ObstacleConfig, load_controller_config, load_robot_config
 from canopies_drake.spatial import orientation_error, rotation_to_quaternion
 
 DT = 1e-6

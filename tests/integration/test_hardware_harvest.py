@@ -13,7 +13,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from canopies_drake.diagram import build_harvest_diagram
-from canopies_drake.scenarios import load_robot_config, load_scenario
+from canopies_drake.robot_config import load_robot_config
+from canopies_drake.scenarios import load_scenario
 from canopies_drake.station.lcm_bridge import make_lcm_bridge
 
 SECONDS = 4.6  # detection and the pre-grasp motion of the nearest bunch, to its last 0.1 s

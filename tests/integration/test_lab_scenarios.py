@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
+from canopies_drake.controller_config import load_controller_config
 from canopies_drake.runner import simulate
-from canopies_drake.scenarios import load_controller_config, load_scenario
+from canopies_drake.scenarios import load_scenario
 
 
 @pytest.mark.slow

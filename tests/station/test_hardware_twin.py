@@ -15,7 +15,7 @@ from pydrake.systems.framework import DiagramBuilder, PortDataType
 from pydrake.systems.primitives import LogVectorOutput
 
 from canopies_drake.joint_order import COMMANDED_VELOCITIES, SIDES
-from canopies_drake.scenarios import load_robot_config
+from canopies_drake.robot_config import load_robot_config
 from canopies_drake.station.hardware import (
     COMMAND_COORDS,
     JOINT_STATE_COORDS,

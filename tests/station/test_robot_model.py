@@ -11,8 +11,8 @@ from canopies_drake.joint_order import (
     SIDES,
     arm_slice,
 )
+from canopies_drake.robot_config import load_robot_config
 from canopies_drake.robot_model import make_parser
-from canopies_drake.scenarios import load_robot_config
 from canopies_drake.station.robot_sdf import MODEL_PATH, robot_sdf
 
 

@@ -10,10 +10,12 @@ from pydrake.systems.analysis import Simulator
 
 from canopies_drake.bunch_geometry import P_PG
 from canopies_drake.joint_order import ARM_JOINTS, COMMANDED_VELOCITIES, MEASURED_JOINTS
+from canopies_drake.robot_config import load_robot_config
 from canopies_drake.robot_model import home_positions, make_parser
-from canopies_drake.scenarios import BunchConfig, load_robot_config, load_scenario
+from canopies_drake.scenarios import load_scenario
 from canopies_drake.station.attachments import _spring_damper
 from canopies_drake.station.sim_station import make_simulated_station
+from canopies_drake.station_config import BunchConfig
 from tests.station.twin import INPUT_SIZES
 
 G = 9.81

@@ -18,7 +18,8 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from canopies_drake.config import REPO_ROOT
 from canopies_drake.joint_order import arm_slice
-from canopies_drake.scenarios import load_robot_config, load_scenario
+from canopies_drake.robot_config import load_robot_config
+from canopies_drake.scenarios import load_scenario
 from canopies_drake.station.hardware import make_hardware_interface, make_station
 
 PERIOD = 0.01  # the controller's period: command publishing and the watchdog's check

@@ -11,13 +11,16 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
 from canopies_drake.bunch_geometry import P_PG, bunch_mass_properties
+from canopies_drake.controller_config import FTFilterConfig
 from canopies_drake.ft_calibration import calibrate_contact_detector, identify_payload_in_simulation
 from canopies_drake.ft_filter import add_point_mass, estimate_added_mass
 from canopies_drake.joint_order import ARM_JOINTS, MEASURED_JOINTS, arm_slice
+from canopies_drake.robot_config import load_robot_config
 from canopies_drake.robot_model import home_positions, make_parser
-from canopies_drake.scenarios import BunchConfig, FTFilterConfig, load_robot_config, load_scenario
+from canopies_drake.scenarios import load_scenario
 from canopies_drake.station.robot_sdf import FINGER_STROKE
 from canopies_drake.station.sim_station import make_simulated_station
+from canopies_drake.station_config import BunchConfig
 from canopies_drake.systems.ft_filter import WristFTFilter, WristKinematics
 
 SIDE = "left"

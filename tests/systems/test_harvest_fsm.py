@@ -7,8 +7,11 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
+from canopies_drake.experiment_config import HarvestConfig
 from canopies_drake.kinematics import RobotKinematics
-from canopies_drake.scenarios import BunchConfig, HarvestConfig, PerceptionConfig, load_robot_config
+from canopies_drake.perception_config import PerceptionConfig
+from canopies_drake.robot_config import load_robot_config
+from canopies_drake.station_config import BunchConfig
 from canopies_drake.systems.harvest_fsm import HarvestFSM, Phase, approach_pose, wrist_view_pose
 from canopies_drake.systems.perception import (
     CAMERA_FRAMES,

@@ -162,8 +162,9 @@ def test_guided_mode_follows_a_push_and_switching_back_is_continuous(loop):
 def test_the_head_angles_enter_every_tick(loop):
     """Turning the head moves its safety point: the controller's CBF values follow the measured
     head and match Drake's frame poses at those angles (canopies_drake.safety_audit)."""
+    from canopies_drake.controller_config import load_controller_config
+    from canopies_drake.robot_config import load_robot_config
     from canopies_drake.safety_audit import SafetyAudit
-    from canopies_drake.scenarios import load_controller_config, load_robot_config
 
     station = loop.diagram.GetSubsystemByName("station")
     station_context = station.GetMyContextFromRoot(loop.context)

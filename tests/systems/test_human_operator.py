@@ -10,7 +10,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 
-from canopies_drake.scenarios import OperatorConfig, Push, load_scenario, resolve
+from canopies_drake.experiment_config import OperatorConfig, Push
+from canopies_drake.scenarios import load_scenario, resolve
 from canopies_drake.station.sim_station import make_simulated_station
 from canopies_drake.systems.human_operator import (
     GUIDING,

@@ -16,16 +16,13 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from canopies_drake.bunch_geometry import BERRY_RADII, P_PG, PEDUNCLE_LENGTH
+from canopies_drake.experiment_config import HarvestConfig
 from canopies_drake.joint_order import ARM_JOINTS, MEASURED_JOINTS, TORSO_JOINTS
 from canopies_drake.kinematics import RobotKinematics
+from canopies_drake.perception_config import CAMERAS, PerceptionConfig
+from canopies_drake.robot_config import load_robot_config
 from canopies_drake.robot_model import home_positions, robot_index_map
-from canopies_drake.scenarios import (
-    CAMERAS,
-    HarvestConfig,
-    PerceptionConfig,
-    load_robot_config,
-    load_scenario,
-)
+from canopies_drake.scenarios import load_scenario
 from canopies_drake.station.sim_station import make_simulated_station
 from canopies_drake.systems.harvest_fsm import wrist_view_pose
 from canopies_drake.systems.perception import (
