@@ -53,7 +53,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 
-from canopies_drake.config import CONFIGS_DIR, REPO_ROOT
+from canopies_drake.config import CONFIGS_DIR, REPO_ROOT, read_yaml
 from canopies_drake.joint_order import COMMANDED_VELOCITIES, MEASURED_JOINTS, SIDES
 
 if TYPE_CHECKING:
@@ -121,8 +121,9 @@ class RunData:
 
 
 def _read_yaml(path: Path) -> dict:
+    """The plain data of a run's YAML file (a Drake variant's tagged value as a ``Tagged``)."""
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = read_yaml(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
         raise RunDataError(f"{path}: not a readable YAML file: {e}") from None
     if not isinstance(data, dict):

@@ -1,15 +1,20 @@
 """Typed YAML loading with errors that name the file, the key and the expected form.
 
 Configs are plain dataclasses loaded with ``pydrake.common.yaml.yaml_load_typed`` (unknown keys
-rejected). Before Drake builds the dataclass, the raw YAML is checked against the schema here so
-that a mistake is reported as ``<file>: <key.path>: expected <form>, got <value>`` rather than as
-a bare conversion error. After loading, every dataclass that defines ``validate()`` is asked to
-check its semantics (limits ordered, sizes right); it raises ``ValueError`` naming the key
-relative to itself and this module prefixes the file and the path (or, when the ``--set``
-overrides made the config invalid, the ``--set`` argument at fault).
+rejected); their fields may be Drake's own config structs (``SimulatorConfig``, ``CameraConfig``:
+pybind classes that list their fields in ``__fields__``), whose variant fields name their
+alternative with a YAML tag (``focal: !FovDegrees {x: 69}``). Before Drake builds the dataclass,
+the raw YAML is checked against the schema here so that a mistake is reported as
+``<file>: <key.path>: expected <form>, got <value>`` rather than as a bare conversion error.
+After loading, every dataclass that defines ``validate()`` is asked to check its semantics
+(limits ordered, sizes right; a Drake struct is checked by the dataclass that holds it); it
+raises ``ValueError`` naming the key relative to itself and this module prefixes the file and
+the path (or, when the ``--set`` overrides made the config invalid, the ``--set`` argument at
+fault).
 
 A number in a config is finite: after a dataclass's ``validate()`` (whose own message, with the
-field's range, comes first), NaN and ±inf are refused in its fields, except in those it names
+field's range, comes first), NaN and ±inf are refused in its fields (a Drake struct's too),
+except in those it names
 in its class attribute ``INFINITE_OK`` (a joint without a limit). A
 ``--set`` value is read with YAML 1.2's floats (``1e9``, ``1E-9``), as Drake's loader reads
 them; PyYAML's YAML 1.1 takes them for strings, and so does this module in a file, where such a
@@ -26,8 +31,10 @@ import types
 import typing
 from pathlib import Path
 
+import numpy as np
 import yaml
-from pydrake.common.yaml import yaml_load_typed
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.geometry import Rgba
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CONFIGS_DIR = REPO_ROOT / "configs"
@@ -37,8 +44,35 @@ class ConfigError(ValueError):
     """A config file or override is missing, malformed or inconsistent."""
 
 
-class _Loader(yaml.SafeLoader):
-    """PyYAML's safe loader with YAML 1.2's floats: ``1e9`` and ``1E-9`` are numbers."""
+@dataclasses.dataclass(frozen=True)
+class Tagged:
+    """A YAML value with a local tag, ``!FovDegrees {x: 69}``: the alternative ``tag`` (a class
+    name) of a variant field, holding ``value`` (plain data)."""
+
+    tag: str
+    value: object
+
+    def __repr__(self) -> str:
+        return f"!{self.tag} {self.value!r}"
+
+
+class _FileLoader(yaml.SafeLoader):
+    """PyYAML's safe loader (YAML 1.1 numbers) that reads local tags as :class:`Tagged`."""
+
+
+def _construct_tagged(loader: yaml.SafeLoader, tag: str, node: yaml.Node) -> Tagged:
+    if isinstance(node, yaml.MappingNode):
+        return Tagged(tag, loader.construct_mapping(node, deep=True))
+    if isinstance(node, yaml.SequenceNode):
+        return Tagged(tag, loader.construct_sequence(node, deep=True))
+    return Tagged(tag, loader.construct_scalar(node))
+
+
+_FileLoader.add_multi_constructor("!", _construct_tagged)
+
+
+class _Loader(_FileLoader):
+    """:class:`_FileLoader` with YAML 1.2's floats: ``1e9`` and ``1E-9`` are numbers."""
 
 
 _Loader.add_implicit_resolver(
@@ -50,8 +84,55 @@ _Loader.add_implicit_resolver(
 
 def parse_yaml(text: str):
     """The data of YAML ``text`` (a ``--set`` value) with Drake's loader's numbers: ``1e9`` is
-    a float. Raises yaml.YAMLError."""
+    a float; tagged values are :class:`Tagged`. Raises yaml.YAMLError."""
     return yaml.load(text, Loader=_Loader)  # a SafeLoader: plain data only
+
+
+def read_yaml(text: str):
+    """The data of a config file's YAML ``text``, as :func:`load_typed` checks it: YAML 1.1
+    numbers (``1e9`` is a string), tagged values as :class:`Tagged`. Raises yaml.YAMLError."""
+    return yaml.load(text, Loader=_FileLoader)  # a SafeLoader: plain data only
+
+
+class _Dumper(yaml.SafeDumper):
+    """PyYAML's safe dumper that writes :class:`Tagged` values with their tag."""
+
+
+def _represent_tagged(dumper: yaml.SafeDumper, value: Tagged) -> yaml.Node:
+    tag = f"!{value.tag}"
+    if isinstance(value.value, dict):
+        return dumper.represent_mapping(tag, value.value)
+    if isinstance(value.value, list):
+        return dumper.represent_sequence(tag, value.value)
+    return dumper.represent_scalar(tag, str(value.value))
+
+
+_Dumper.add_representer(Tagged, _represent_tagged)
+
+
+def dump_yaml(data, **options) -> str:
+    """YAML text of plain ``data`` (``Tagged`` values with their tag)."""
+    return yaml.dump(data, Dumper=_Dumper, **options)
+
+
+def schema_fields(tp) -> dict[str, typing.Any] | None:
+    """{name: type} of the fields of a config schema ``tp``: a dataclass's, or those of a Drake
+    config struct (a pybind class listing them in ``__fields__``); None for other types."""
+    if dataclasses.is_dataclass(tp):
+        return typing.get_type_hints(tp)
+    fields = getattr(tp, "__fields__", None)
+    if isinstance(fields, tuple) and all(hasattr(f, "name") for f in fields):
+        return {f.name: f.type for f in fields}
+    return None
+
+
+def variant_alternatives(tp) -> list | None:
+    """The alternatives of a variant field's type ``tp`` (a Union of two or more non-None
+    types, as Drake's config structs have), None for other types (an Optional included)."""
+    if typing.get_origin(tp) not in (typing.Union, types.UnionType):
+        return None
+    args = [a for a in typing.get_args(tp) if a is not type(None)]
+    return args if len(args) > 1 else None
 
 
 def _describe(tp) -> str:
@@ -62,32 +143,62 @@ def _describe(tp) -> str:
     if origin is dict:
         _, value = typing.get_args(tp)
         return f"a mapping of names to {_describe(value)}"
-    if dataclasses.is_dataclass(tp):
-        keys = ", ".join(f.name for f in dataclasses.fields(tp))
-        return f"a mapping with keys {{{keys}}}"
+    alternatives = variant_alternatives(tp)
+    if alternatives is not None:
+        forms = [
+            f"!{a.__name__} {{{', '.join(schema_fields(a))}}}"
+            if schema_fields(a) is not None
+            else _describe(a)
+            for a in alternatives
+        ]
+        return f"one of {', '.join(forms)}"
+    fields = schema_fields(tp)
+    if fields is not None:
+        return f"a mapping with keys {{{', '.join(fields)}}}"
     return {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(
         tp, str(tp)
     )
 
 
 def _check(tp, value, path: str) -> None:
-    """Raises ConfigError if raw YAML ``value`` cannot be read as type ``tp``."""
+    """Raises ConfigError if raw YAML ``value`` cannot be read as type ``tp``.
+
+    A variant field (a Union of Drake's config structs) takes a tagged value naming its
+    alternative (``!FovDegrees {x: 69}``); untagged, only an empty mapping, which Drake reads as
+    the first alternative (``rotation: {}``, the identity), so that ``focal.x=60`` cannot
+    silently turn a field of view into a focal length in pixels."""
     where = path or "(top level)"
+    alternatives = variant_alternatives(tp)
+    if alternatives is not None:
+        if isinstance(value, Tagged):
+            match = [a for a in alternatives if getattr(a, "__name__", None) == value.tag]
+            if not match:
+                raise ConfigError(f"{where}: expected {_describe(tp)}, got {value!r}")
+            _check(match[0], value.value, path)
+            return
+        if value == {} or not isinstance(value, dict):
+            # Drake reads an untagged value as the first alternative that takes it.
+            scalars = [a for a in alternatives if a in (float, int, bool, str)]
+            _check(scalars[0] if scalars and value != {} else alternatives[0], value, path)
+            return
+        raise ConfigError(f"{where}: expected {_describe(tp)} (tagged), got {value!r}")
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(tp) if a is not type(None)]
         if value is None:
             return
         tp, origin = args[0], typing.get_origin(args[0])
-    if dataclasses.is_dataclass(tp):
+    fields = schema_fields(tp)
+    if fields is not None:
         if not isinstance(value, dict):
             raise ConfigError(f"{where}: expected {_describe(tp)}, got {value!r}")
-        hints = typing.get_type_hints(tp)
         for key, item in value.items():
-            if key not in hints:
-                known = ", ".join(hints)
+            if key not in fields:
+                known = ", ".join(fields)
                 raise ConfigError(f"{_join(path, key)}: unknown key (known keys: {known})")
-            _check(hints[key], item, _join(path, key))
+            _check(fields[key], item, _join(path, key))
+            if not dataclasses.is_dataclass(tp):
+                _check_drake_field(tp, key, item, _join(path, key))
         return
     if origin in (list, tuple):
         if not isinstance(value, list):
@@ -115,6 +226,27 @@ def _check(tp, value, path: str) -> None:
         raise ConfigError(f"{where}: expected a finite number, got {value!r}")
 
 
+#: Ranges of Drake struct fields that Drake's loader checks with a message of its own, naming
+#: no key: {(struct, field): (low, high)} for each of its numbers.
+_DRAKE_RANGES = {(Rgba, "rgba"): (0.0, 1.0)}
+
+
+def _check_drake_field(tp, key: str, value, where: str) -> None:
+    """Raises ConfigError if raw ``value`` of field ``key`` of Drake struct ``tp`` is out of the
+    range its C++ type takes: an int beyond 32 bits, a number outside :data:`_DRAKE_RANGES`."""
+    hint = schema_fields(tp)[key]
+    if hint is int and isinstance(value, int) and not -(2**31) <= value < 2**31:
+        raise ConfigError(f"{where}: expected a 32-bit integer, got {value!r}")
+    if (tp, key) not in _DRAKE_RANGES:
+        return
+    low, high = _DRAKE_RANGES[tp, key]
+    for i, item in enumerate(value if isinstance(value, list) else [value]):
+        number = isinstance(item, (int, float)) and not isinstance(item, bool)
+        if number and not low <= item <= high:
+            at = f"{where}[{i}]" if isinstance(value, list) else where
+            raise ConfigError(f"{at}: expected a number in [{low:g}, {high:g}], got {item!r}")
+
+
 def _join(path: str, key: str) -> str:
     return f"{path}.{key}" if path else key
 
@@ -140,10 +272,17 @@ def _validate(obj, path: str) -> None:
 
 
 def _numbers(value, where: str):
-    """(path, value) of the floats of a field: itself, its lists' and its mappings' items (a
-    dataclass among them is validated on its own)."""
+    """(path, value) of the floats of a field: itself, its lists', its mappings' and a Drake
+    config struct's items (a dataclass among them is validated on its own)."""
+    fields = None if dataclasses.is_dataclass(value) else schema_fields(type(value))
     if isinstance(value, float):
         yield where, value
+    elif fields is not None:
+        for key in fields:
+            yield from _numbers(getattr(value, key), _join(where, key))
+    elif isinstance(value, np.ndarray) and value.dtype.kind == "f":
+        for i, item in enumerate(value.flat):
+            yield f"{where}[{i}]", float(item)
     elif isinstance(value, list):
         for i, item in enumerate(value):
             yield from _numbers(item, f"{where}[{i}]")
@@ -163,7 +302,7 @@ def load_typed(schema, filename: str | Path, *, defaults=None, overrides: list[s
     if not filename.is_file():
         raise ConfigError(f"{filename}: no such config file")
     try:
-        raw = yaml.safe_load(filename.read_text()) or {}
+        raw = read_yaml(filename.read_text()) or {}
     except yaml.YAMLError as e:
         raise ConfigError(f"{filename}: not valid YAML: {e}") from None
     try:
@@ -222,7 +361,7 @@ def apply_override(schema, base, override: str, source: str = "--set"):
     node[parts[-1]] = value
     try:
         _check(schema, data, "")
-        return yaml_load_typed(schema=schema, data=yaml.safe_dump(data), defaults=base)
+        return yaml_load_typed(schema=schema, data=dump_yaml(data), defaults=base)
     except (ConfigError, RuntimeError, TypeError, ValueError, AssertionError) as e:
         raise ConfigError(f"--set {key} (over {source}): {e}") from None
 
@@ -239,8 +378,37 @@ def check_interval(name: str, interval: list[float]) -> None:
 
 
 def to_yaml(obj) -> str:
-    """Serialises a config dataclass to YAML that ``load_typed`` reads back."""
-    return yaml.safe_dump(dataclasses.asdict(obj), sort_keys=False)
+    """Serialises a config dataclass (Drake's config structs in it included) to YAML that
+    ``load_typed`` reads back: Drake's ``yaml_dump_typed``, with every variant's value tagged
+    (Drake leaves the first alternative untagged, which :func:`_check` refuses)."""
+    data = parse_yaml(yaml_dump_typed(obj))
+    return dump_yaml(_tag_variants(type(obj), data), sort_keys=False, default_flow_style=None)
+
+
+def _tag_variants(tp, data):
+    """Plain ``data`` of type ``tp`` with each untagged mapping of a variant field tagged with
+    the variant's first alternative, the one Drake reads it as."""
+    alternatives = variant_alternatives(tp)
+    if alternatives is not None:
+        if isinstance(data, dict) and data:
+            return Tagged(alternatives[0].__name__, _tag_variants(alternatives[0], data))
+        if isinstance(data, Tagged):
+            match = next(a for a in alternatives if getattr(a, "__name__", None) == data.tag)
+            return Tagged(data.tag, _tag_variants(match, data.value))
+        return data
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType) and data is not None:
+        return _tag_variants(next(a for a in typing.get_args(tp) if a is not type(None)), data)
+    fields = schema_fields(tp)
+    if fields is not None and isinstance(data, dict):
+        return {k: _tag_variants(fields[k], v) if k in fields else v for k, v in data.items()}
+    if origin in (list, tuple) and isinstance(data, list):
+        (inner, *_) = typing.get_args(tp)
+        return [_tag_variants(inner, item) for item in data]
+    if origin is dict and isinstance(data, dict):
+        _, inner = typing.get_args(tp)
+        return {k: _tag_variants(inner, v) for k, v in data.items()}
+    return data
 
 
 def add_overrides_argument(parser: argparse.ArgumentParser) -> None:
