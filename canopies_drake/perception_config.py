@@ -1,7 +1,16 @@
-"""The cameras and the detector's typed configuration (:mod:`canopies_drake.systems.perception`)."""
+"""The cameras and the detector's typed configuration (:mod:`canopies_drake.systems.perception`).
+
+The cameras are Drake's ``CameraConfig`` (a hardware_sim user's ``cameras:`` entries), of which
+this package takes the image size, the intrinsics, the ranges and the renderer's name, and pins
+the rest (:data:`PINNED`): poses, frame rate, image flags and LCM fields.
+"""
 
 import math
 from dataclasses import dataclass, field
+
+from pydrake.common.schema import Transform
+from pydrake.common.yaml import yaml_dump_typed
+from pydrake.systems.sensors import CameraConfig
 
 from canopies_drake.validation import (
     MAX_PIXELS,
@@ -17,49 +26,139 @@ from canopies_drake.validation import (
 CAMERAS = ("head", "left_wrist", "right_wrist")
 
 
-@dataclass
-class CameraConfig:
-    """One RGB-D camera: image size [px], horizontal field of view [deg] and ranges [m]."""
+#: The horizontal field of view [deg] of the robot's cameras: Intel RealSense D435 colour.
+FOV_X_DEG = 69.0
 
-    width: int = 640
-    height: int = 480
-    fov_x_deg: float = 69.0  # Intel RealSense D435 colour camera
-    clipping_near: float = 0.01
-    clipping_far: float = 10.0
-    depth_min: float = 0.07
-    depth_max: float = 5.0
+#: The values of Drake's ``CameraConfig`` fields that the cameras here do not use, each pinned:
+#: {field: (value, why)}. :func:`check_camera_config` refuses any other value.
+PINNED = {
+    "X_PB": (Transform(), "the camera sits at its optical frame of the robot model"),
+    "X_BC": (Transform(), "the colour image is taken at the camera's body frame"),
+    "X_BD": (Transform(), "the depth and label images are taken at the camera's body frame"),
+    "renderer_class": ("", "every renderer is VTK with RenderEngineVtkParams()"),
+    "background": (CameraConfig().background, "no colour image is read"),
+    "fps": (
+        CameraConfig().fps,
+        "the cameras render on request, polled every perception_model.period",
+    ),
+    "capture_offset": (0.0, "the cameras render on request"),
+    "output_delay": (0.0, "the detector's delay is perception_model.latency"),
+    "rgb": (False, "the detector reads no colour image"),
+    "depth": (True, "the detector reads the depth image"),
+    "label": (True, "the detector reads the label image"),
+    "show_rgb": (False, "no image window is shown"),
+    "do_compress": (CameraConfig().do_compress, "no image goes out over LCM"),
+    "lcm_bus": (CameraConfig().lcm_bus, "no image goes out over LCM"),
+}
 
-    def validate(self) -> None:
-        for key in ("width", "height"):
-            require_integer(key, getattr(self, key), 8, MAX_PIXELS, "px")
-        require("fov_x_deg", self.fov_x_deg, 1.0 < self.fov_x_deg < 170.0, "1..170 deg")
-        ranges = (self.clipping_near, self.depth_min, self.depth_max, self.clipping_far)
-        if not (
-            all(math.isfinite(v) for v in ranges)
-            and 0 < self.clipping_near <= self.depth_min < self.depth_max <= self.clipping_far
-            and self.clipping_far <= 1000.0
-        ):
+
+def make_camera_config(name: str, width: int, height: int) -> CameraConfig:
+    """Drake's ``CameraConfig`` of the robot's camera ``name``: ``width`` x ``height`` px, the
+    69° horizontal field of view with square pixels (``focal: !FovDegrees {x: 69}``; Drake
+    derives the vertical one, 2 atan(tan(69°/2) height / width)), clipping 0.01-10 m, depth
+    0.07-5 m, the ``vtk`` renderer, depth and label images. A width or height set over it keeps
+    the 69° horizontal field of view, as the cameras' own config type did before this one.
+
+    The intrinsics are those of the CameraInfo(width, height, fov_y) the cameras had before:
+    the same for the 640x480 head camera, and 1 ulp apart (focal length 308.4619140785584
+    against ...583 px) for the 424x240 wrist cameras; their images are the same."""
+    return CameraConfig(
+        width=width,
+        height=height,
+        focal=CameraConfig.FovDegrees(x=FOV_X_DEG),
+        clipping_near=0.01,
+        clipping_far=10.0,
+        z_near=0.07,
+        z_far=5.0,
+        renderer_name="vtk",
+        name=name,
+        rgb=False,
+        depth=True,
+        label=True,
+    )
+
+
+def _same(a, b) -> bool:
+    """Whether two values of a CameraConfig field are the same (Drake's structs compare by
+    identity, so by their YAML)."""
+    if isinstance(a, (bool, int, float, str)):
+        return type(a) is type(b) and a == b
+    return yaml_dump_typed(a) == yaml_dump_typed(b)
+
+
+def check_camera_config(name: str, camera: CameraConfig) -> None:
+    """Raises ValueError ``<name>.<field>: expected ..., got ...`` unless Drake's ``camera`` is
+    one this package renders: ``name`` its key; ``width``, ``height`` 8..4096 px; ``focal``
+    a ``FovDegrees`` (x, y in (1, 170) deg, one or both) or a ``FocalLength`` (x, y in
+    (0, 10^5] px, one or both) whose fields of view lie in (1, 170) deg; ``center_x``,
+    ``center_y`` unset (the image centre) or within the image [px]; finite 0 < clipping_near <=
+    z_near < z_far <= clipping_far <= 1000 m (the depth image's range within the clipping
+    range); any ``renderer_name``. Every other field is pinned (:data:`PINNED`)."""
+    if camera.name != name:
+        raise ValueError(f"{name}.name: expected {name!r} (the camera's key), got {camera.name!r}")
+    for key in ("width", "height"):
+        require_integer(f"{name}.{key}", getattr(camera, key), 8, MAX_PIXELS, "px")
+    focal = camera.focal
+    kind = type(focal).__name__
+    given = [(k, getattr(focal, k)) for k in ("x", "y") if getattr(focal, k) is not None]
+    if not given:
+        raise ValueError(f"{name}.focal: expected !{kind} with x, y or both, got neither")
+    for key, value in given:
+        where = f"{name}.focal.{key}"
+        if kind == "FovDegrees":
+            require_in(where, value, 1.0, 170.0, "deg", open_low=True, open_high=True)
+        else:
+            require_in(where, value, 0.0, 1e5, "px", open_low=True)
+    for key, size, f in (
+        ("x", camera.width, camera.focal_x()),
+        ("y", camera.height, camera.focal_y()),
+    ):
+        fov = math.degrees(2 * math.atan(size / 2 / f))
+        require(
+            f"{name}.focal",
+            fov,
+            1.0 < fov < 170.0,
+            f"fields of view in (1, 170) deg ({key}: {fov:g} deg from !{kind} {dict(given)})",
+        )
+    for key, size in (("center_x", camera.width), ("center_y", camera.height)):
+        value = getattr(camera, key)
+        if value is not None:
+            require_in(f"{name}.{key}", value, 0.0, size, "px (unset: the image centre)")
+    ranges = (camera.clipping_near, camera.z_near, camera.z_far, camera.clipping_far)
+    if not (
+        all(math.isfinite(v) for v in ranges)
+        and 0 < camera.clipping_near <= camera.z_near < camera.z_far <= camera.clipping_far
+        and camera.clipping_far <= 1000.0
+    ):
+        raise ValueError(
+            f"{name}.clipping_near, z_near, z_far, clipping_far: expected finite "
+            "0 < clipping_near <= z_near < z_far <= clipping_far <= 1000 in m, got "
+            f"{', '.join(str(v) for v in ranges)}"
+        )
+    for key, (value, why) in PINNED.items():
+        actual = getattr(camera, key)
+        if not _same(actual, value):
             raise ValueError(
-                "clipping_near, depth_min, depth_max, clipping_far: expected finite "
-                "0 < clipping_near <= depth_min < depth_max <= clipping_far <= 1000 in m, got "
-                f"{', '.join(str(v) for v in ranges)}"
+                f"{name}.{key}: expected {_shown(value)} ({why}), got {_shown(actual)}"
             )
 
-    @property
-    def fov_y(self) -> float:
-        """Vertical field of view [rad] of square pixels with the horizontal ``fov_x_deg``."""
-        return 2 * math.atan(math.tan(math.radians(self.fov_x_deg) / 2) * self.height / self.width)
 
-
-def _wrist_camera() -> CameraConfig:
-    # A quarter of the pixels: the wrist camera looks from 0.2–0.5 m, where 424x240 suffices.
-    return CameraConfig(width=424, height=240)
+def _shown(value) -> str:
+    if isinstance(value, (bool, int, float, str)):
+        return repr(value)
+    return " ".join(yaml_dump_typed(value).split())
 
 
 @dataclass
 class PerceptionConfig:
     """The detector stand-in (:mod:`canopies_drake.systems.perception`): cameras, decision
     threshold, timing and error model.
+
+    ``head``, ``left_wrist``, ``right_wrist``: each camera as Drake's ``CameraConfig``
+    (:func:`make_camera_config` gives the defaults, :func:`check_camera_config` the fields
+    taken and those pinned), built with ``CameraConfig.MakeCameras`` into the perception's own
+    render scene, one VTK renderer per ``renderer_name``. In a scenario file the field of view
+    is a tagged value, ``focal: !FovDegrees {x: 60}`` (or ``!FocalLength {x: 500}`` in px).
 
     ``confidence_threshold``: a peduncle counts as found at this confidence or more (Fig. 14).
     ``visible_fraction_zero`` f_0 and ``visible_fraction_full`` f_1: the rendered detector's
@@ -76,10 +175,14 @@ class PerceptionConfig:
     ``scripted_occluded_confidence`` for one behind a leaf.
     """
 
-    head: CameraConfig = field(default_factory=CameraConfig)
-    left_wrist: CameraConfig = field(default_factory=_wrist_camera)
-    right_wrist: CameraConfig = field(default_factory=_wrist_camera)
-    renderer_name: str = "vtk"
+    head: CameraConfig = field(default_factory=lambda: make_camera_config("head", 640, 480))
+    # A quarter of the pixels: the wrist camera looks from 0.2–0.5 m, where 424x240 suffices.
+    left_wrist: CameraConfig = field(
+        default_factory=lambda: make_camera_config("left_wrist", 424, 240)
+    )
+    right_wrist: CameraConfig = field(
+        default_factory=lambda: make_camera_config("right_wrist", 424, 240)
+    )
     confidence_threshold: float = 0.9
     visible_fraction_zero: float = 0.3
     visible_fraction_full: float = 0.9
@@ -95,10 +198,7 @@ class PerceptionConfig:
 
     def validate(self) -> None:
         for name in CAMERAS:
-            try:
-                getattr(self, name).validate()
-            except ValueError as e:
-                raise ValueError(f"{name}.{e}") from None
+            check_camera_config(name, getattr(self, name))
         require(
             "confidence_threshold",
             self.confidence_threshold,

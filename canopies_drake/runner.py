@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
 
@@ -193,9 +193,11 @@ def simulate(
 ) -> Run:
     """Simulates ``scenario``; returns its time series, events and summary.
 
-    ``meshcat`` records the run (and shows it as it goes with ``live``, which also paces the
-    simulation at real time). A Ctrl-C or exception during the simulation ends it early and is
-    returned in :attr:`Run.interruption`, with the summary of what was logged."""
+    The simulator takes ``scenario.simulator`` (Drake's ``SimulatorConfig``). ``meshcat`` records
+    the run (and shows it as it goes with ``live``, which also paces the simulation at real time,
+    whatever ``simulator.target_realtime_rate`` says). A Ctrl-C or exception during the
+    simulation ends it early and is returned in :attr:`Run.interruption`, with the summary of
+    what was logged."""
     robot, _ = resolve(scenario)
     built = build_diagram(scenario, meshcat)
     diagram, station, loggers, visualizer = (
@@ -206,6 +208,7 @@ def simulate(
     )
     h, fsm = built.harvest, built.fsm
     simulator = Simulator(diagram)
+    ApplySimulatorConfig(scenario.simulator, simulator)
     if live:
         simulator.set_target_realtime_rate(1.0)
     context = simulator.get_mutable_context()

@@ -13,6 +13,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
+
 from canopies_drake.config import CONFIGS_DIR, ConfigError, load_typed
 from canopies_drake.controller_config import (
     ControllerConfig,
@@ -55,8 +57,14 @@ class Scenario:
     #: The wrist F/T filters of both arms; they sample every ``station.time_step``.
     ft_filter: FTFilterConfig = field(default_factory=FTFilterConfig)
     lab: LabConfig = field(default_factory=LabConfig)
+    #: Drake's simulator settings, applied with ``ApplySimulatorConfig`` (:func:`check_simulator`
+    #: says which values are taken). The plant is discrete, so the integrator has no continuous
+    #: state to integrate and its settings change nothing; ``target_realtime_rate`` paces the
+    #: run (0: as fast as it goes; ``--meshcat`` sets 1).
+    simulator: SimulatorConfig = field(default_factory=SimulatorConfig)
 
     def validate(self) -> None:
+        check_simulator(self.simulator)
         step = self.station.time_step
         require(
             "duration",
@@ -88,6 +96,25 @@ class Scenario:
                 f"ft_filter.cutoff_hz: expected below the filters' Nyquist frequency "
                 f"0.5 / station.time_step = {nyquist:g} Hz, got {self.ft_filter.cutoff_hz}"
             )
+
+
+def check_simulator(config: SimulatorConfig) -> None:
+    """Raises ValueError unless Drake's ``config`` is one a run takes: a known
+    ``integration_scheme``, ``max_step_size`` in (0, MAX_TIME] s, ``accuracy`` in (0, 1],
+    ``target_realtime_rate`` in [0, 1000] (0: unpaced), and ``start_time`` 0 (a run's times,
+    ``duration`` and every scripted time, count from 0). Keys are prefixed ``simulator.``."""
+    schemes = GetIntegrationSchemes()
+    if config.integration_scheme not in schemes:
+        raise ValueError(
+            f"simulator.integration_scheme: expected one of {', '.join(schemes)}, "
+            f"got {config.integration_scheme!r}"
+        )
+    require_in("simulator.max_step_size", config.max_step_size, 0.0, MAX_TIME, "s", open_low=True)
+    require_in("simulator.accuracy", config.accuracy, 0.0, 1.0, open_low=True)
+    rate = config.target_realtime_rate
+    require_in("simulator.target_realtime_rate", rate, 0.0, 1000.0, "x real time (0: unpaced)")
+    start = config.start_time
+    require("simulator.start_time", start, start == 0.0, "0 s (a run's times count from 0)")
 
 
 def check_hierarchy(name: str) -> None:

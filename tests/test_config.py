@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from canopies_drake.config import CONFIGS_DIR, ConfigError, load_typed
+from canopies_drake.config import CONFIGS_DIR, ConfigError, load_typed, to_yaml
 from canopies_drake.controller_config import ControllerConfig, load_controller_config
 from canopies_drake.robot_config import RobotConfig, load_robot_config
 from canopies_drake.scenarios import Scenario, load_scenario, resolve
@@ -141,3 +141,41 @@ def test_an_override_error_names_the_override_that_caused_it():
     assert str(e.value).startswith("--set ft_filter.cutoff_hz (over "), e.value
     fixed = ["ft_filter.warmup_time=0.2", "ft_filter.zero_time=0.1"]  # invalid after the first
     assert load_scenario("home_pose", fixed).ft_filter.zero_time == 0.1
+
+
+def test_drake_structs_in_a_scenario_round_trip_through_its_yaml(tmp_path):
+    """A scenario's Drake structs (simulator, cameras, a variant among them) are written by
+    to_yaml and read back, by file and by --set, to the same config."""
+    overrides = [
+        "simulator.integration_scheme=runge_kutta2",
+        "simulator.target_realtime_rate=2.0",
+        "perception_model.head.focal=!FocalLength {x: 500, y: 480}",
+        "perception_model.left_wrist.center_x=200",
+        "perception_model.right_wrist.z_far=3.0",
+    ]
+    scenario = load_scenario("home_pose", overrides)
+    head = scenario.perception_model.head
+    assert (head.focal_x(), head.focal_y()) == (500.0, 480.0)
+    text = to_yaml(scenario)
+    assert "focal: !FocalLength" in text and "integration_scheme: runge_kutta2" in text
+    path = tmp_path / "scenario.yaml"
+    path.write_text(text)
+    again = load_typed(Scenario, path)
+    assert to_yaml(again) == text
+    assert again.perception_model.left_wrist.center_x == 200.0
+    assert again.simulator.target_realtime_rate == 2.0
+
+
+def test_a_bad_drake_struct_value_in_a_file_names_the_file_and_key(tmp_path):
+    path = tmp_path / "scenario.yaml"
+    path.write_text("perception_model:\n  head:\n    focal: {x: 60}\n")
+    with pytest.raises(ConfigError, match=rf"^{path}: perception_model\.head\.focal: expected one"):
+        load_typed(Scenario, path)
+    path.write_text("simulator:\n  accuracy: .nan\n")
+    with pytest.raises(
+        ConfigError, match=rf"^{path}: simulator\.accuracy: expected a number in \(0, 1\], got nan$"
+    ):
+        load_typed(Scenario, path)
+    path.write_text("perception_model:\n  head:\n    width: 99999999999\n")
+    with pytest.raises(ConfigError, match=r"head\.width: expected a 32-bit integer, got 99999"):
+        load_typed(Scenario, path)

@@ -6,14 +6,16 @@ import time
 
 import numpy as np
 import pytest
-from pydrake.systems.analysis import Simulator
+from pydrake.common.yaml import yaml_dump_typed
+from pydrake.systems.analysis import ApplySimulatorConfig, ExtractSimulatorConfig, Simulator
+from pydrake.systems.primitives import ConstantVectorSource
 
-from canopies_drake import diagram
-from canopies_drake.config import ConfigError
+from canopies_drake import diagram, runner
+from canopies_drake.config import ConfigError, schema_fields
 from canopies_drake.controller_config import FTFilterConfig
 from canopies_drake.experiment_config import OperatorConfig
 from canopies_drake.kinematics import RobotKinematics
-from canopies_drake.perception_config import PerceptionConfig
+from canopies_drake.perception_config import CAMERAS, PerceptionConfig
 from canopies_drake.scenarios import Scenario, load_scenario, resolve, scenario_path
 from canopies_drake.systems.ft_filter import WristFTFilter
 
@@ -22,26 +24,42 @@ LAB = "hand_guiding_validation"  # pushes toward points: the lab operator's guid
 
 
 def _leaves(prefix: str, schema) -> list[tuple[str, type]]:
-    """(dotted path, type) of every scalar field under ``prefix`` of dataclass ``schema``."""
+    """(dotted path, type) of every scalar field under ``prefix`` of dataclass ``schema`` (a
+    Drake struct's: :data:`CAMERA_FIELDS`)."""
     leaves = []
     for f in dataclasses.fields(schema):
         if dataclasses.is_dataclass(f.type):
             leaves += _leaves(f"{prefix}.{f.name}", f.type)
-        else:
+        elif schema_fields(f.type) is None:
             leaves.append((f"{prefix}.{f.name}", f.type))
     return leaves
 
 
-NEW_FIELDS = [("harvest.period", float)] + [
-    leaf
-    for prefix, schema in (
-        ("operator", OperatorConfig),
-        ("lab.operator", OperatorConfig),
-        ("perception_model", PerceptionConfig),
-        ("ft_filter", FTFilterConfig),
-    )
-    for leaf in _leaves(prefix, schema)
+#: The fields of Drake's CameraConfig that the cameras take as plain values (the focal: below).
+CAMERA_FIELDS = [
+    ("width", int),
+    ("height", int),
+    ("clipping_near", float),
+    ("clipping_far", float),
+    ("z_near", float),
+    ("z_far", float),
+    ("renderer_name", str),
 ]
+
+NEW_FIELDS = (
+    [("harvest.period", float)]
+    + [
+        leaf
+        for prefix, schema in (
+            ("operator", OperatorConfig),
+            ("lab.operator", OperatorConfig),
+            ("perception_model", PerceptionConfig),
+            ("ft_filter", FTFilterConfig),
+        )
+        for leaf in _leaves(prefix, schema)
+    ]
+    + [(f"perception_model.{c}.{k}", tp) for c in CAMERAS for k, tp in CAMERA_FIELDS]
+)
 NUMERIC = [(path, tp) for path, tp in NEW_FIELDS if tp in (int, float)]
 
 
@@ -86,8 +104,20 @@ def _bad_values():
         ("perception_model.miss_probability", "1.5"),
         ("perception_model.scripted_visible_confidence", "1.01"),
         ("perception_model.scripted_occluded_confidence", "2"),
-        ("perception_model.head.fov_x_deg", "170"),
-        ("perception_model.head.depth_max", "20.0"),  # beyond clipping_far
+        ("perception_model.head.focal", "!FovDegrees {x: 170}"),
+        ("perception_model.head.focal", "!FocalLength {x: 1e6}"),
+        ("perception_model.head.focal", "!Fov {x: 60}"),  # not an alternative
+        ("perception_model.head.focal.x", "60"),  # untagged: Drake would take it for pixels
+        ("perception_model.head.z_far", "20.0"),  # beyond clipping_far
+        ("perception_model.head.fps", "30"),  # the cameras render on request
+        ("perception_model.left_wrist.X_PB", "{translation: [0, 0, 0.1]}"),
+        ("perception_model.right_wrist.label", "false"),
+        ("simulator.integration_scheme", "rk9"),
+        ("simulator.accuracy", "0"),
+        ("simulator.max_step_size", "1e9"),
+        ("simulator.start_time", "1.0"),
+        ("simulator.target_realtime_rate", "-1"),
+        ("simulator.use_error_control", "3"),
         ("perception_model.right_wrist.height", "4"),
         ("ft_filter.hysteresis", "1.5"),
         ("ft_filter.cutoff_hz", "50.0"),  # the Nyquist frequency of the 10 ms filter
@@ -103,7 +133,7 @@ def test_a_bad_value_is_one_line_naming_the_override_and_key(path, value):
     assert "\n" not in message
     # The --set argument is named, not the scenario file it applies over.
     assert message.startswith(f"--set {path} (over {scenario_path(HARVEST)}): "), message
-    # The camera ranges are checked together: "...head.clipping_near, depth_min, ...: expected".
+    # The camera ranges are checked together: "...head.clipping_near, z_near, ...: expected".
     assert f" {parent}." in message and name in message.split(": expected")[0], message
     assert "expected" in message and "got" in message, message
 
@@ -181,9 +211,17 @@ def test_harvest_overrides_reach_the_built_systems(recording_filters):
         core = h.diagram.GetSubsystemByName(f"camera_{name}").default_depth_render_camera().core()
         intrinsics = core.intrinsics()
         assert (intrinsics.width(), intrinsics.height()) == (camera.width, camera.height)
-        np.testing.assert_allclose(intrinsics.fov_y(), camera.fov_y)
-        assert core.renderer_name() == scenario.perception_model.renderer_name
-        assert core.clipping().far() == camera.clipping_far
+        assert (intrinsics.focal_x(), intrinsics.focal_y()) == (camera.focal_x(), camera.focal_y())
+        assert core.renderer_name() == camera.renderer_name == "vtk_2"
+        assert (core.clipping().near(), core.clipping().far()) == (
+            camera.clipping_near,
+            camera.clipping_far,
+        )
+        depth = h.diagram.GetSubsystemByName(f"camera_{name}").default_depth_render_camera()
+        assert (depth.depth_range().min_depth(), depth.depth_range().max_depth()) == (
+            camera.z_near,
+            camera.z_far,
+        )
 
 
 def test_lab_overrides_reach_the_built_systems(recording_filters):
@@ -280,3 +318,28 @@ def test_the_largest_random_row_draws_at_once_and_one_that_cannot_fit_fails_at_o
     with pytest.raises(ConfigError, match="random_bunches: cannot place 100 bunches 0.01 m apart"):
         load_scenario("home_pose", [*full, "vineyard.random_bunches.min_spacing=0.01"])
     assert time.monotonic() - start < 10
+
+
+def test_the_default_simulator_config_is_a_fresh_simulators_own():
+    """Applying the scenario's default SimulatorConfig changes nothing: it is the config of a
+    Simulator as Drake makes it (the runner's before it took the scenario's)."""
+    fresh = ExtractSimulatorConfig(Simulator(ConstantVectorSource([0.0])))
+    assert yaml_dump_typed(Scenario().simulator) == yaml_dump_typed(fresh)
+
+
+@pytest.mark.parametrize("live", [False, True])
+def test_the_runner_applies_the_scenarios_simulator_config_and_live_paces_it(live, monkeypatch):
+    simulators = []
+
+    def apply(config, simulator):
+        ApplySimulatorConfig(config, simulator)
+        simulators.append(simulator)
+
+    monkeypatch.setattr(runner, "ApplySimulatorConfig", apply)
+    overrides = ["duration=0.02", "simulator.publish_every_time_step=true"]
+    scenario = load_scenario("home_pose", overrides + ["simulator.target_realtime_rate=50"])
+    runner.simulate(scenario, live=live)
+    (simulator,) = simulators
+    config = ExtractSimulatorConfig(simulator)
+    assert config.publish_every_time_step
+    assert config.target_realtime_rate == (1.0 if live else 50.0)

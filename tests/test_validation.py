@@ -1,7 +1,8 @@
 """Every numeric field of the configs refuses bad numbers: the walk below sets each one of the
-scenario, robot and controller schemas (nested configs, lists of numbers, lists of configs) to
-NaN, inf, a negative and a huge value in turn, and each is refused with one line that names the
-key and the expected form, unless :data:`ALLOWED` says why that value is legitimate there."""
+scenario, robot and controller schemas (nested configs, Drake's config structs, lists of numbers,
+lists of configs, an optional number left unset) to NaN, inf, a negative and a huge value in
+turn, and each is refused with one line that names the key and the expected form, unless
+:data:`ALLOWED` says why that value is legitimate there."""
 
 from __future__ import annotations
 
@@ -10,12 +11,21 @@ import dataclasses
 import functools
 import math
 import re
+import types
 import typing
 
 import pytest
-import yaml
 
-from canopies_drake.config import ConfigError, load_typed
+from canopies_drake.config import (
+    ConfigError,
+    Tagged,
+    dump_yaml,
+    load_typed,
+    read_yaml,
+    schema_fields,
+    to_yaml,
+    variant_alternatives,
+)
 from canopies_drake.controller_config import ControllerConfig, load_controller_config
 from canopies_drake.experiment_config import Push
 from canopies_drake.robot_config import ObstacleConfig, RobotConfig, load_robot_config
@@ -34,6 +44,7 @@ BAD = {
     float: {"nan": math.nan, "inf": math.inf, "negative": -1.0, "huge": 1e12},
     int: {"negative": -1, "huge": 10**12},
 }
+BAD[type(None)] = BAD[float]  # an optional number left unset (a camera's center_x)
 
 #: Values that are accepted, by path pattern (``[*]`` any index, ``*`` any key), and why.
 ALLOWED = {
@@ -96,9 +107,14 @@ def dotted(parts) -> str:
 
 
 def leaves(node, parts=()):
-    """(path parts, value) of every number in plain data ``node``; one item of a list of
-    mappings (they share a schema), every item of a list of numbers."""
-    if isinstance(node, dict):
+    """(path parts, value) of every number (and unset value) in plain data ``node``; one item of
+    a list of mappings (they share a schema), every item of a list of numbers; a tagged value's
+    (a Drake variant's alternative) as its field's."""
+    if isinstance(node, Tagged):
+        yield from leaves(node.value, parts)
+    elif node is None:
+        yield parts, node
+    elif isinstance(node, dict):
         for key, value in node.items():
             yield from leaves(value, (*parts, key))
     elif isinstance(node, list):
@@ -109,15 +125,28 @@ def leaves(node, parts=()):
         yield parts, node
 
 
-def schema_fields(schema, prefix="") -> set[str]:
+#: Drake struct fields that validation pins to one value (each refuses any other, which the walk
+#: checks), so their own numeric fields are not walked one by one.
+PINNED = {"X_PB", "X_BC", "X_BD", "background", "renderer_class"}
+
+
+def numeric_fields(schema, prefix="") -> set[str]:
     """Dotted paths (``[*]`` for list items, ``*`` for mapping keys) of the numeric fields of
-    dataclass ``schema``, from its type hints."""
+    config ``schema`` (a dataclass or a Drake struct), from its type hints or ``__fields__``;
+    a variant's alternatives' fields are its own."""
 
     def walk(tp, path):
         origin = typing.get_origin(tp)
-        if dataclasses.is_dataclass(tp):
+        alternatives = variant_alternatives(tp)
+        if alternatives is not None:
+            return set().union(*(walk(a, path) for a in alternatives))
+        if origin in (typing.Union, types.UnionType):  # optional
+            (tp,) = (a for a in typing.get_args(tp) if a is not type(None))
+            return walk(tp, path)
+        fields = schema_fields(tp)
+        if fields is not None:
             return set().union(
-                *(walk(t, f"{path}.{k}") for k, t in typing.get_type_hints(tp).items())
+                *(walk(t, f"{path}.{k}") for k, t in fields.items() if k not in PINNED)
             )
         if origin is list:
             return walk(typing.get_args(tp)[0], f"{path}[*]")
@@ -140,9 +169,28 @@ def _base_data(schema) -> dict:
         RobotConfig: load_robot_config,
         ControllerConfig: load_controller_config,
     }[schema]()
-    data = dataclasses.asdict(base)
+    data = _with_unset(schema, read_yaml(to_yaml(base)))
     for (section, key), items in TEMPLATES[schema].items():
         data[section][key] = items + data[section][key]
+    return data
+
+
+def _with_unset(tp, data):
+    """``data`` with the optional fields that Drake's writer leaves out (unset) put in as None,
+    so that the walk sets them too."""
+    if isinstance(data, Tagged):
+        (tp,) = (a for a in variant_alternatives(tp) if a.__name__ == data.tag)
+        return Tagged(data.tag, _with_unset(tp, data.value))
+    fields = schema_fields(tp)
+    if fields is not None and isinstance(data, dict):
+        for key, hint in fields.items():
+            optional = type(None) in typing.get_args(hint)
+            if key not in data and optional and variant_alternatives(hint) is None:
+                data[key] = None
+            elif key in data:
+                data[key] = _with_unset(hint, data[key])
+    elif typing.get_origin(tp) is list and isinstance(data, list):
+        return [_with_unset(typing.get_args(tp)[0], item) for item in data]
     return data
 
 
@@ -162,20 +210,34 @@ def _normalized(path: str) -> str:
 def test_the_walk_reaches_every_numeric_field_of_the_schema(schema):
     data = base_data(schema)
     walked = {_normalized(dotted(parts)) for parts, _ in leaves(data)}
-    missing = schema_fields(schema) - walked
+    missing = numeric_fields(schema) - walked
     assert not missing, f"fill these in TEMPLATES: {sorted(missing)}"
 
 
 def _yaml(value) -> str:
-    return yaml.safe_dump(value, default_flow_style=True, width=10**6).removesuffix("\n...\n")
+    return dump_yaml(value, default_flow_style=True, width=10**6).removesuffix("\n...\n")
 
 
 def _set(data: dict, parts, value) -> dict:
     node = data
     for p in parts[:-1]:
-        node = node[p]
+        node = node[p].value if isinstance(node[p], Tagged) else node[p]
+    node = node.value if isinstance(node, Tagged) else node
     node[parts[-1]] = value
     return data
+
+
+def _cut(data: dict, parts) -> int:
+    """How many of ``parts`` an override names: up to the first list, or to a tagged value (a
+    variant is given whole, with its tag)."""
+    node = data
+    for i, p in enumerate(parts):
+        if isinstance(p, int):
+            return i
+        node = node[p]
+        if isinstance(node, Tagged):
+            return i + 1
+    return len(parts)
 
 
 def _load(schema, parts, bad, tmp_path):
@@ -183,7 +245,7 @@ def _load(schema, parts, bad, tmp_path):
     and an error it raises must start with ``prefix``, the --set argument or the file."""
     if schema is Scenario:
         # Through --set, as a user gives it: the first list on the path is replaced whole.
-        cut = next((i for i, p in enumerate(parts) if isinstance(p, int)), len(parts))
+        cut = _cut(base_data(schema), parts)
         value = _set(base_data(schema), parts, bad)
         for p in parts[:cut]:
             value = value[p]
@@ -192,7 +254,7 @@ def _load(schema, parts, bad, tmp_path):
         prefix = f"--set {key} (over {scenario_path(BASE)}): "
         return prefix, lambda: load_scenario(BASE, [override])
     path = tmp_path / "config.yaml"
-    path.write_text(yaml.safe_dump(_set(base_data(schema), parts, bad)))
+    path.write_text(dump_yaml(_set(base_data(schema), parts, bad)))
     return f"{path}: ", lambda: load_typed(schema, path)
 
 

@@ -8,7 +8,9 @@
 builds :func:`canopies_drake.station.sim_station.make_simulated_station` for the scenario,
 feeds it the command channels of :mod:`canopies_drake.station.hardware` and publishes its joint
 state, wrist wrenches and full robot state on the state channels every ``publish_period``, while
-the simulator runs at ``realtime`` times wall-clock speed. A controller diagram built around
+the simulator, set up from the scenario's ``simulator`` (Drake's ``SimulatorConfig``), runs at
+``realtime`` times wall-clock speed (the flag overrides the config's ``target_realtime_rate``).
+A controller diagram built around
 :func:`canopies_drake.station.hardware.make_hardware_interface` in another process then drives
 the simulated robot as it would the real one. Both processes must run at real-time rate 1.0:
 each side's watchdog counts in its own diagram time.
@@ -32,7 +34,7 @@ import time
 
 from drake import lcmt_drake_signal, lcmt_force_torque
 from pydrake.lcm import DrakeLcmInterface
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.lcm import LcmPublisherSystem, LcmSubscriberSystem
 from pydrake.systems.primitives import Multiplexer
@@ -181,6 +183,7 @@ def main(argv: list[str] | None = None) -> int:
         channel_prefix=args.channel_prefix,
     )
     simulator = Simulator(bridge)
+    ApplySimulatorConfig(scenario.simulator, simulator)
     simulator.set_target_realtime_rate(args.realtime)
     simulator.Initialize()
     print(

@@ -63,26 +63,27 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
-    ClippingRange,
-    ColorRenderCamera,
-    DepthRange,
-    DepthRenderCamera,
     FrameId,
     FramePoseVector,
     GeometryFrame,
     GeometryInstance,
     MakeRenderEngineVtk,
-    RenderCameraCore,
     RenderEngineVtkParams,
     Role,
     SceneGraph,
 )
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageLabel16I, RgbdSensor
+from pydrake.systems.sensors import (
+    CameraConfig,
+    CameraInfo,
+    ImageDepth32F,
+    ImageLabel16I,
+    RgbdSensor,
+)
 
 from canopies_drake.bunch_geometry import BERRY_RADII, P_PG, PEDUNCLE_LENGTH, PEDUNCLE_RADIUS
-from canopies_drake.perception_config import CAMERAS, CameraConfig, PerceptionConfig, check_camera
+from canopies_drake.perception_config import CAMERAS, PerceptionConfig, check_camera
 from canopies_drake.systems import SharedWhenCopied
 
 __all__ = [
@@ -192,7 +193,10 @@ class BunchLabels:
 
 
 def camera_info(config: CameraConfig) -> CameraInfo:
-    return CameraInfo(config.width, config.height, config.fov_y)
+    """The intrinsics of the images of Drake's camera ``config`` (those its depth and label
+    images are rendered with, ``CameraConfig.MakeCameras``)."""
+    _, depth = config.MakeCameras()
+    return depth.core().intrinsics()
 
 
 def add_cameras(
@@ -214,28 +218,17 @@ def add_cameras(
         raise ValueError("add_cameras: add station.diagram to the builder first")
     plant = station.plant
     camera_frames = {n: plant.GetFrameByName(CAMERA_FRAMES[n], station.robot) for n in CAMERAS}
+    renderers = sorted({config.camera(n).renderer_name for n in CAMERAS})
     scene = builder.AddNamedSystem(
-        "render_scene",
-        RenderScene(station, config.renderer_name, [f.body() for f in camera_frames.values()]),
+        "render_scene", RenderScene(station, renderers, [f.body() for f in camera_frames.values()])
     )
     builder.Connect(station.diagram.GetOutputPort("body_poses"), scene.GetInputPort("body_poses"))
     sensors = {}
     for name, frame in camera_frames.items():
-        cam = config.camera(name)
-        core = RenderCameraCore(
-            config.renderer_name,
-            camera_info(cam),
-            ClippingRange(cam.clipping_near, cam.clipping_far),
-            RigidTransform(),
-        )
+        color, depth = config.camera(name).MakeCameras()
         sensor = builder.AddNamedSystem(
             f"camera_{name}",
-            RgbdSensor(
-                scene.frame_id(frame.body()),
-                frame.GetFixedPoseInBodyFrame(),
-                ColorRenderCamera(core, False),
-                DepthRenderCamera(core, DepthRange(cam.depth_min, cam.depth_max)),
-            ),
+            RgbdSensor(scene.frame_id(frame.body()), frame.GetFixedPoseInBodyFrame(), color, depth),
         )
         builder.Connect(scene.GetOutputPort("query_object"), sensor.query_object_input_port())
         sensors[name] = sensor
@@ -251,7 +244,7 @@ class RenderScene(Diagram):
         input_ports:
         - body_poses      # the station plant's X_WB per BodyIndex
         output_ports:
-        - query_object    # of a SceneGraph that holds the renderer ``renderer_name``
+        - query_object    # of a SceneGraph that holds a VTK renderer per ``renderer_names``
 
     Every geometry with the perception role in the station's SceneGraph is registered again,
     same shape, pose in its body frame and perception properties (so the same render labels),
@@ -261,12 +254,13 @@ class RenderScene(Diagram):
     camera renders.
     """
 
-    def __init__(self, station, renderer_name: str, bodies=()):
+    def __init__(self, station, renderer_names=("vtk",), bodies=()):
         super().__init__()
         plant, inspector = station.plant, station.scene_graph.model_inspector()
         builder = DiagramBuilder()
         scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
-        scene_graph.AddRenderer(renderer_name, MakeRenderEngineVtk(RenderEngineVtkParams()))
+        for renderer_name in renderer_names:
+            scene_graph.AddRenderer(renderer_name, MakeRenderEngineVtk(RenderEngineVtkParams()))
         source = scene_graph.RegisterSource("render_scene")
         world = inspector.world_frame_id()
         self._frames = {}

@@ -1,6 +1,5 @@
 """The perception stand-in: rendered detections on the home-pose scene, timing, noise, script."""
 
-import dataclasses
 import math
 
 import numpy as np
@@ -8,18 +7,26 @@ import pytest
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.common.value import AbstractValue
 from pydrake.common.yaml import yaml_load_typed
-from pydrake.geometry import Role
-from pydrake.math import RotationMatrix
+from pydrake.geometry import (
+    ClippingRange,
+    ColorRenderCamera,
+    DepthRange,
+    DepthRenderCamera,
+    RenderCameraCore,
+    Role,
+)
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.solvers import Solve
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.sensors import CameraConfig, CameraInfo, RgbdSensor
 
 from canopies_drake.bunch_geometry import BERRY_RADII, P_PG, PEDUNCLE_LENGTH
 from canopies_drake.experiment_config import HarvestConfig
 from canopies_drake.joint_order import ARM_JOINTS, MEASURED_JOINTS, TORSO_JOINTS
 from canopies_drake.kinematics import RobotKinematics
-from canopies_drake.perception_config import CAMERAS, PerceptionConfig
+from canopies_drake.perception_config import CAMERAS, PerceptionConfig, make_camera_config
 from canopies_drake.robot_config import load_robot_config
 from canopies_drake.robot_model import home_positions, robot_index_map
 from canopies_drake.scenarios import load_scenario
@@ -339,12 +346,122 @@ def test_requests_and_config_are_checked():
         PerceptionRequest(1, "tail")
     with pytest.raises(ValueError, match="request_id"):
         PerceptionRequest(0, "head")
-    with pytest.raises(ValueError, match="head.fov_x_deg"):
-        PerceptionConfig(
-            head=dataclasses.replace(PerceptionConfig().head, fov_x_deg=0.0)
-        ).validate()
+    head = make_camera_config("head", 640, 480)
+    head.focal = CameraConfig.FovDegrees(x=0.0)
+    with pytest.raises(ValueError, match=r"^head\.focal\.x: expected a number in \(1, 170\) deg"):
+        PerceptionConfig(head=head).validate()
     with pytest.raises(ValueError, match="ScriptedBunch"):
         ScriptedBunch(None, 0.5)
+
+
+def _camera_before(name: str, width: int, height: int):
+    """The (color, depth) render cameras as built before Drake's CameraConfig was used here:
+    CameraInfo from the vertical field of view of 69° horizontal with square pixels."""
+    fov_y = 2 * math.atan(math.tan(math.radians(69.0) / 2) * height / width)
+    core = RenderCameraCore(
+        "vtk", CameraInfo(width, height, fov_y), ClippingRange(0.01, 10.0), RigidTransform()
+    )
+    return ColorRenderCamera(core, False), DepthRenderCamera(core, DepthRange(0.07, 5.0))
+
+
+@pytest.mark.parametrize("camera", CAMERAS)
+def test_drakes_camera_config_gives_the_cameras_they_had(camera):
+    """Drake's CameraConfig defaults make the render cameras built before it was used: the
+    same ranges and renderer, and intrinsics within 1 ulp (exact for the head; the wrist
+    cameras' focal length, from 69° horizontal rather than from the vertical fov, differs in
+    its last bit)."""
+    config = CONFIG.camera(camera)
+    size = (640, 480) if camera == "head" else (424, 240)
+    color, depth = config.MakeCameras()
+    old_color, old_depth = _camera_before(camera, *size)
+    for core, old in ((color.core(), old_color.core()), (depth.core(), old_depth.core())):
+        K, K_old = core.intrinsics().intrinsic_matrix(), old.intrinsics().intrinsic_matrix()
+        np.testing.assert_array_max_ulp(K, K_old, maxulp=1)
+        if camera == "head":
+            np.testing.assert_array_equal(K, K_old)
+        assert (core.intrinsics().width(), core.intrinsics().height()) == size
+        assert (core.clipping().near(), core.clipping().far()) == (0.01, 10.0)
+        assert core.renderer_name() == old.renderer_name() == "vtk"
+        assert core.sensor_pose_in_camera_body().IsExactlyIdentity()
+    assert (depth.depth_range().min_depth(), depth.depth_range().max_depth()) == (0.07, 5.0)
+    K = camera_info(config).intrinsic_matrix()
+    np.testing.assert_array_equal(K, depth.core().intrinsics().intrinsic_matrix())
+
+
+def test_the_images_are_those_of_the_cameras_as_built_before(rig):
+    """Each camera's label and depth images, rendered where the rig's head looks at the
+    bunches, are those of a sensor built the former way on the same render scene."""
+    builder = DiagramBuilder()
+    station = make_simulated_station(rig.scenario, load_robot_config())
+    builder.AddSystem(station.diagram)
+    sensors = add_cameras(builder, station, CONFIG)
+    scene = next(s for s in builder.GetSystems() if s.get_name() == "render_scene")
+    before = {}
+    for name in sensors:
+        frame = station.plant.GetFrameByName(CAMERA_FRAMES[name], station.robot)
+        size = (640, 480) if name == "head" else (424, 240)
+        old = builder.AddSystem(
+            RgbdSensor(
+                scene.frame_id(frame.body()),
+                frame.GetFixedPoseInBodyFrame(),
+                *_camera_before(name, *size),
+            )
+        )
+        builder.Connect(scene.GetOutputPort("query_object"), old.query_object_input_port())
+        before[name] = old
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    plant_context = station.plant.GetMyContextFromRoot(context)
+    station.plant.SetPositions(
+        plant_context,
+        station.robot,
+        rig.station.plant.GetPositions(rig.plant_context, rig.station.robot),
+    )
+    for name in CAMERAS:
+        label, depth, X_WC = _render(sensors[name], context)
+        label_old, depth_old, X_WC_old = _render(before[name], context)
+        assert len(np.unique(label)) > 1, name  # something in view
+        np.testing.assert_array_equal(label, label_old)
+        np.testing.assert_array_equal(depth, depth_old)
+        np.testing.assert_array_equal(X_WC.GetAsMatrix4(), X_WC_old.GetAsMatrix4())
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "expected"),
+    [
+        ("fps", 30.0, r"head\.fps: expected 10\.0 \(the cameras render on request"),
+        ("rgb", True, r"head\.rgb: expected False"),
+        ("label", False, r"head\.label: expected True \(the detector reads the label image"),
+        ("lcm_bus", "cameras", r"head\.lcm_bus: expected 'default'"),
+        ("output_delay", 0.1, r"head\.output_delay: expected 0\.0"),
+        ("name", "front", r"head\.name: expected 'head' \(the camera's key\)"),
+        ("center_x", 700.0, r"head\.center_x: expected a number in \[0, 640\] px"),
+        ("z_far", 20.0, r"head\.clipping_near, z_near, z_far, clipping_far: expected finite"),
+    ],
+)
+def test_camera_fields_the_cameras_do_not_take_are_refused(key, value, expected):
+    head = make_camera_config("head", 640, 480)
+    setattr(head, key, value)
+    with pytest.raises(ValueError, match=f"^{expected}"):
+        PerceptionConfig(head=head).validate()
+
+
+def test_a_camera_pose_offset_is_refused_with_its_value():
+    head = make_camera_config("head", 640, 480)
+    head.X_PB = yaml_load_typed(schema=type(head.X_PB), data="translation: [0, 0, 0.1]")
+    with pytest.raises(
+        ValueError, match=r"^head\.X_PB: expected translation: \[0\.0, 0\.0, 0\.0\]"
+    ):
+        PerceptionConfig(head=head).validate()
+
+
+def test_a_focal_length_and_a_principal_point_are_honoured():
+    head = make_camera_config("head", 640, 480)
+    head.focal = CameraConfig.FocalLength(x=500.0)
+    head.center_x = 300.0
+    PerceptionConfig(head=head).validate()
+    info = camera_info(head)
+    assert (info.focal_x(), info.focal_y(), info.center_x()) == (500.0, 500.0, 300.0)
 
 
 def test_config_loads_from_yaml():
@@ -379,7 +496,7 @@ def test_renderer_lives_in_its_own_scene_graph(rig):
     assert station_graph.RendererCount() == 0
     scene = rig.diagram.GetSubsystemByName("render_scene")
     render_graph = scene.GetSubsystemByName("scene_graph")
-    assert render_graph.HasRenderer(CONFIG.renderer_name)
+    assert render_graph.HasRenderer(CONFIG.head.renderer_name)
     source, copy = station_graph.model_inspector(), render_graph.model_inspector()
     perception = Role.kPerception
 
