@@ -57,8 +57,8 @@ from tests.station.twin import (  # noqa: E402
 
 def station_over_udp(seconds: float) -> dict:
     with BridgeProcess() as bridge:
-        lcm = DrakeLcm(bridge.url)
-        channels = Channels(bridge.prefix)
+        lcm = DrakeLcm(bridge.params)
+        channels = Channels()
         steady = bridge.wait_until_steady(lcm, channels.joint_state)
         recorder = Recorder(lcm, {channels.joint_state: lcmt_drake_signal})
         run = run_controller(bridge, lcm, seconds)
@@ -96,8 +96,8 @@ def station_over_udp(seconds: float) -> dict:
 
 def watchdog_after_kill() -> dict:
     with BridgeProcess() as bridge:
-        lcm = DrakeLcm(bridge.url)
-        channels = Channels(bridge.prefix)
+        lcm = DrakeLcm(bridge.params)
+        channels = Channels()
         bridge.wait_until_steady(lcm, channels.joint_state)
         command_channel = channels.command("joint_velocity_command")
         recorder = Recorder(lcm, {command_channel: lcmt_drake_signal})
@@ -124,13 +124,12 @@ def harvest_over_udp() -> dict:
 
     t_direct, p_direct = direct_run()
     with BridgeProcess() as bridge:
-        lcm = DrakeLcm(bridge.url)
-        bridge.wait_until_steady(lcm, Channels(bridge.prefix).joint_state)
+        lcm = DrakeLcm(bridge.params)
+        bridge.wait_until_steady(lcm, Channels().joint_state)
         h = build_harvest_diagram(
             scenario(),
             hardware=True,
             lcm=lcm,
-            channel_prefix=bridge.prefix,
             wait_for_state_timeout=10.0,
         )
         simulator = Simulator(h.diagram)

@@ -26,7 +26,7 @@ from canopies_drake.joint_order import COMMANDED_VELOCITIES, MEASURED_JOINTS, SI
 from canopies_drake.kinematics import RobotKinematics
 from canopies_drake.robot_config import RobotConfig
 from canopies_drake.robot_model import home_positions, robot_index_map, robot_model
-from canopies_drake.scenarios import Scenario, resolve
+from canopies_drake.scenarios import Scenario, resolve, twin_bus
 from canopies_drake.spatial import rotation_to_quaternion
 from canopies_drake.station.hardware import make_hardware_interface
 from canopies_drake.station.sim_station import Station, make_simulated_station
@@ -220,13 +220,13 @@ def build_harvest_diagram(
     meshcat: Meshcat | None = None,
     *,
     hardware: bool = False,
-    lcm_url: str | None = None,
     lcm=None,
     **interface_options,
 ) -> HarvestDiagram:
     """The full diagram for ``scenario``: with the simulated station, or with ``hardware``
-    the LCM interface to the robot (same ports; ``lcm_url``/``lcm`` and ``interface_options``
-    go to :func:`canopies_drake.station.hardware.make_hardware_interface`). On hardware the
+    the LCM interface to the robot (same ports) on ``lcm`` (a ``DrakeLcmParams``, ``LcmBuses``
+    or DrakeLcmInterface; by default the scenario's ``lcm_buses.default``), ``interface_options``
+    going to :func:`canopies_drake.station.hardware.make_hardware_interface`. On hardware the
     cameras are the robot's, so perception must be ``scripted`` (the partners' detector would
     replace it) and there is no Meshcat scene to draw."""
     robot, controller = resolve(scenario)
@@ -245,7 +245,9 @@ def build_harvest_diagram(
         S = builder.AddNamedSystem(
             "station",
             make_hardware_interface(
-                lcm_url, lcm=lcm, publish_period=controller.period, **interface_options
+                twin_bus(scenario) if lcm is None else lcm,
+                publish_period=controller.period,
+                **interface_options,
             ),
         )
     else:

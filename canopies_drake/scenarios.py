@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from pydrake.lcm import DrakeLcmParams
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 from canopies_drake.config import CONFIGS_DIR, ConfigError, load_typed
@@ -62,9 +63,16 @@ class Scenario:
     #: state to integrate and its settings change nothing; ``target_realtime_rate`` paces the
     #: run (0: as fast as it goes; ``--meshcat`` sets 1).
     simulator: SimulatorConfig = field(default_factory=SimulatorConfig)
+    #: Drake's LCM buses by name, as in hardware_sim; the hardware twin (controller and bridge)
+    #: talks on :data:`TWIN_BUS` (``lcm_url`` "": LCM's default, ``udpm://239.255.76.67:7667``;
+    #: ``channel_suffix``: appended to every channel name, to keep robots apart).
+    lcm_buses: dict[str, DrakeLcmParams] = field(
+        default_factory=lambda: {TWIN_BUS: DrakeLcmParams()}
+    )
 
     def validate(self) -> None:
         check_simulator(self.simulator)
+        check_lcm_buses(self.lcm_buses)
         step = self.station.time_step
         require(
             "duration",
@@ -115,6 +123,36 @@ def check_simulator(config: SimulatorConfig) -> None:
     require_in("simulator.target_realtime_rate", rate, 0.0, 1000.0, "x real time (0: unpaced)")
     start = config.start_time
     require("simulator.start_time", start, start == 0.0, "0 s (a run's times count from 0)")
+
+
+#: The bus of ``Scenario.lcm_buses`` that the hardware twin's two sides talk on.
+TWIN_BUS = "default"
+
+#: The LCM providers an ``lcm_url`` may name (LCM's own).
+LCM_PROVIDERS = ("udpm", "memq", "file", "tcpq")
+
+
+def check_lcm_buses(buses: dict[str, DrakeLcmParams]) -> None:
+    """Raises ValueError unless ``buses`` holds :data:`TWIN_BUS` and each bus's ``lcm_url`` is
+    "" (LCM's default) or ``<provider>://...`` of :data:`LCM_PROVIDERS`. Keys are prefixed
+    ``lcm_buses.``."""
+    if TWIN_BUS not in buses:
+        raise ValueError(
+            f"lcm_buses: expected a bus {TWIN_BUS!r} (the hardware twin's), got {list(buses)}"
+        )
+    for name, params in buses.items():
+        url = params.lcm_url
+        provider, sep, _ = url.partition("://")
+        if url and not (sep and provider in LCM_PROVIDERS):
+            raise ValueError(
+                f"lcm_buses.{name}.lcm_url: expected '' (LCM's default) or an LCM URL "
+                f"{', '.join(p + '://...' for p in LCM_PROVIDERS)}, got {url!r}"
+            )
+
+
+def twin_bus(scenario: Scenario) -> DrakeLcmParams:
+    """The LCM bus of ``scenario``'s hardware twin (:data:`TWIN_BUS`)."""
+    return scenario.lcm_buses[TWIN_BUS]
 
 
 def check_hierarchy(name: str) -> None:

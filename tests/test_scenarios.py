@@ -118,6 +118,7 @@ def _bad_values():
         ("simulator.start_time", "1.0"),
         ("simulator.target_realtime_rate", "-1"),
         ("simulator.use_error_control", "3"),
+        ("lcm_buses.default.lcm_url", "http://localhost"),
         ("perception_model.right_wrist.height", "4"),
         ("ft_filter.hysteresis", "1.5"),
         ("ft_filter.cutoff_hz", "50.0"),  # the Nyquist frequency of the 10 ms filter

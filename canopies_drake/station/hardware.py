@@ -25,8 +25,16 @@ controller is wired once and runs against the simulator or the robot (RussTedrak
     - robot_state                # only if robot_state_size is given, from ROBOT_STATE
     - watchdog_tripped           # 1: 1.0 while the velocity command is forced to zero
 
-Channels and messages (every channel name is ``channel_prefix`` + the name below, default
-prefix ``CANOPIES_``; the vector layouts are those of :mod:`canopies_drake.joint_order`):
+LCM. The twin takes its bus as Drake's hardware_sim does: a ``DrakeLcmParams`` (``lcm_url``, ""
+for LCM's default ``udpm://239.255.76.67:7667?ttl=0`` or ``$LCM_DEFAULT_URL``, and
+``channel_suffix``, appended to every channel name by the DrakeLcm itself, so that two robots,
+or two tests, share one network apart), the scenario's bus :data:`TWIN_BUS` of
+``lcm_buses`` by default; or an ``LcmBuses`` (``ApplyLcmBusConfig``), whose bus
+:data:`TWIN_BUS` it uses; or any ``DrakeLcmInterface`` (a ``memq://`` DrakeLcm shared with a
+fake robot in a test).
+
+Channels and messages (every channel name is ``CANOPIES_`` + the name below, then the bus's
+``channel_suffix``; the vector layouts are those of :mod:`canopies_drake.joint_order`):
 
 ========================= ================== ====== =============================================
 channel                   type               from   contents
@@ -86,9 +94,14 @@ from dataclasses import dataclass
 import numpy as np
 from drake import lcmt_drake_signal, lcmt_force_torque
 from pydrake.common.value import AbstractValue
-from pydrake.lcm import DrakeLcm, DrakeLcmInterface
+from pydrake.lcm import DrakeLcm, DrakeLcmInterface, DrakeLcmParams
 from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
+from pydrake.systems.lcm import (
+    LcmBuses,
+    LcmInterfaceSystem,
+    LcmPublisherSystem,
+    LcmSubscriberSystem,
+)
 from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer, Multiplexer
 
 from canopies_drake.joint_order import (
@@ -100,8 +113,10 @@ from canopies_drake.joint_order import (
     SIDES,
 )
 from canopies_drake.robot_model import robot_model
+from canopies_drake.scenarios import TWIN_BUS, twin_bus
 
-DEFAULT_CHANNEL_PREFIX = "CANOPIES_"
+#: The robot's channel names start with this (the bus's ``channel_suffix`` tells robots apart).
+CHANNEL_PREFIX = "CANOPIES_"
 
 #: Names of the entries of each command message, in order.
 COMMAND_COORDS = {
@@ -126,10 +141,10 @@ WRENCH_FIELDS = ("fx", "fy", "fz", "tx", "ty", "tz")
 
 @dataclass(frozen=True)
 class Channels:
-    """The LCM channel names of one robot; a distinct prefix keeps two robots (or two tests) on
-    one LCM network apart."""
+    """The LCM channel names of the robot, as the twin's two sides publish and subscribe them
+    (the DrakeLcm appends its ``channel_suffix`` on the wire)."""
 
-    prefix: str = DEFAULT_CHANNEL_PREFIX
+    prefix = CHANNEL_PREFIX  # not a field: the suffix, not the name, tells robots apart
 
     def command(self, port: str) -> str:
         """The channel of a command input port (``joint_velocity_command``, ...)."""
@@ -387,34 +402,41 @@ class Watchdog(LeafSystem):
         return context.get_discrete_state(self._state).get_value()[-1] > 0.5
 
 
-def add_lcm_interface(
-    builder: DiagramBuilder, lcm_url: str | None, lcm: DrakeLcmInterface | None
-) -> LcmInterfaceSystem:
-    """Adds the LcmInterfaceSystem ("lcm") that pumps messages into the diagram's subscribers
-    each step, on a new DrakeLcm at ``lcm_url`` or on ``lcm``."""
-    if (lcm_url is None) == (lcm is None):
-        raise ValueError("give exactly one of lcm_url and lcm")
-    return builder.AddNamedSystem(
-        "lcm", LcmInterfaceSystem(lcm if lcm is not None else DrakeLcm(lcm_url))
-    )
+LcmBus = DrakeLcmParams | LcmBuses | DrakeLcmInterface
+
+
+def add_lcm_interface(builder: DiagramBuilder, lcm: LcmBus) -> DrakeLcmInterface:
+    """The LCM that the twin's subscribers and publishers in ``builder`` use (module
+    docstring): for ``DrakeLcmParams`` a new DrakeLcm, for any DrakeLcmInterface that one, each
+    pumped each step by an LcmInterfaceSystem ("lcm") added to ``builder``; for ``LcmBuses`` its
+    bus :data:`TWIN_BUS`, an LcmInterfaceSystem already in the outer diagram."""
+    if isinstance(lcm, LcmBuses):
+        return lcm.Find("the hardware twin", TWIN_BUS)
+    if isinstance(lcm, LcmInterfaceSystem):
+        return lcm
+    if isinstance(lcm, DrakeLcmParams):
+        lcm = DrakeLcm(lcm)
+    if not isinstance(lcm, DrakeLcmInterface):
+        raise TypeError(
+            f"lcm: expected DrakeLcmParams, LcmBuses or a DrakeLcmInterface, got {lcm!r}"
+        )
+    return builder.AddNamedSystem("lcm", LcmInterfaceSystem(lcm))
 
 
 def make_hardware_interface(
-    lcm_url: str | None = None,
+    lcm: LcmBus | None = None,
     *,
-    lcm: DrakeLcmInterface | None = None,
     bunch_status_size: int = 0,
     robot_state_size: int | None = None,
     publish_period: float = 0.01,
     watchdog_timeout: float = 0.1,
     wait_for_state_timeout: float = 0.0,
-    channel_prefix: str = DEFAULT_CHANNEL_PREFIX,
 ) -> Diagram:
     """The robot over LCM, with the simulated station's vector ports (see the module docstring).
 
     Args:
-        lcm_url: an LCM URL (``udpm://239.255.76.67:7667?ttl=0``, ``memq://``); or instead
-        lcm: an existing DrakeLcm, e.g. one ``memq://`` shared with a fake robot in a test.
+        lcm: the bus (module docstring): ``DrakeLcmParams`` (default: ``DrakeLcmParams()``,
+            LCM's default URL, no suffix), ``LcmBuses`` or a DrakeLcmInterface.
         bunch_status_size: size of the ``bunch_status`` output, 2 per bunch of the scenario
             (zeros: the robot does not sense whether a bunch is on the vine or held).
         robot_state_size: if given, also output ``robot_state`` of this size from ROBOT_STATE.
@@ -425,11 +447,10 @@ def make_hardware_interface(
         wait_for_state_timeout: if > 0, Simulator.Initialize waits up to this many wall-clock
             seconds for the first JOINT_STATE message (and raises RuntimeError if none comes),
             so the controller starts on the robot's real pose instead of zeros.
-        channel_prefix: prefix of every channel name.
     """
-    channels = Channels(channel_prefix)
+    channels = Channels()
     builder = DiagramBuilder()
-    lcm_system = add_lcm_interface(builder, lcm_url, lcm)
+    lcm_system = add_lcm_interface(builder, DrakeLcmParams() if lcm is None else lcm)
 
     watchdog = builder.AddNamedSystem(
         "watchdog",
@@ -526,13 +547,13 @@ def make_station(
     robot,
     *,
     hardware: bool = False,
-    lcm_url: str | None = None,
-    lcm: DrakeLcmInterface | None = None,
+    lcm: LcmBus | None = None,
     **interface_options,
 ) -> Diagram:
     """The one place that decides simulation or hardware: the simulated station's diagram, or
     the LCM interface to the robot with the same ports (``bunch_status`` sized from the
-    scenario's bunches, ``robot_state`` from the robot model). ``interface_options`` go to
+    scenario's bunches, ``robot_state`` from the robot model) on ``lcm``, by default the
+    scenario's bus :data:`TWIN_BUS`. ``interface_options`` go to
     :func:`make_hardware_interface`. Callers that need the plant's handles use
     :func:`canopies_drake.station.sim_station.make_simulated_station` directly.
     """
@@ -545,4 +566,4 @@ def make_station(
     interface_options.setdefault(
         "robot_state_size", model.plant.num_multibody_states(model.instance)
     )
-    return make_hardware_interface(lcm_url, lcm=lcm, **interface_options)
+    return make_hardware_interface(twin_bus(scenario) if lcm is None else lcm, **interface_options)

@@ -1,18 +1,21 @@
 """The robot side of the hardware interface, for simulation: the simulated station over LCM.
 
     python -m canopies_drake.station.lcm_bridge --scenario home_pose \\
-        --lcm-url 'udpm://239.255.76.67:7667?ttl=0' --realtime 1.0 [--duration SECONDS]
-        [--set key.path=value ...] [--publish-period 0.01] [--command-timeout 0.1]
-        [--channel-prefix CANOPIES_]
+        [--lcm-url 'udpm://239.255.76.67:7667?ttl=0'] [--channel-suffix _ROBOT2] \\
+        --realtime 1.0 [--duration SECONDS] [--set key.path=value ...] \\
+        [--publish-period 0.01] [--command-timeout 0.1]
 
 builds :func:`canopies_drake.station.sim_station.make_simulated_station` for the scenario,
-feeds it the command channels of :mod:`canopies_drake.station.hardware` and publishes its joint
-state, wrist wrenches and full robot state on the state channels every ``publish_period``, while
-the simulator, set up from the scenario's ``simulator`` (Drake's ``SimulatorConfig``), runs at
+on the scenario's LCM bus ``lcm_buses.default`` (Drake's ``DrakeLcmParams``; ``--lcm-url`` and
+``--channel-suffix`` override its ``lcm_url`` and ``channel_suffix``), feeds it the command
+channels of :mod:`canopies_drake.station.hardware` and publishes its joint state, wrist
+wrenches and full robot state on the state channels every ``publish_period``, while the
+simulator, set up from the scenario's ``simulator`` (Drake's ``SimulatorConfig``), runs at
 ``realtime`` times wall-clock speed (the flag overrides the config's ``target_realtime_rate``).
 A controller diagram built around
-:func:`canopies_drake.station.hardware.make_hardware_interface` in another process then drives
-the simulated robot as it would the real one. Both processes must run at real-time rate 1.0:
+:func:`canopies_drake.station.hardware.make_hardware_interface` in another process, on the same
+URL and suffix, then drives the simulated robot as it would the real one. Both processes must
+run at real-time rate 1.0:
 each side's watchdog counts in its own diagram time.
 
 The robot side has its own watchdog, as a real robot's drives do: until the first velocity
@@ -33,7 +36,6 @@ import sys
 import time
 
 from drake import lcmt_drake_signal, lcmt_force_torque
-from pydrake.lcm import DrakeLcmInterface
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.lcm import LcmPublisherSystem, LcmSubscriberSystem
@@ -42,14 +44,14 @@ from pydrake.systems.primitives import Multiplexer
 from canopies_drake.config import ConfigError, add_overrides_argument
 from canopies_drake.joint_order import NUM_COMMANDED, SIDES
 from canopies_drake.robot_config import RobotConfig
-from canopies_drake.scenarios import Scenario, load_scenario, resolve
+from canopies_drake.scenarios import Scenario, check_lcm_buses, load_scenario, resolve, twin_bus
 from canopies_drake.station.hardware import (
     COMMAND_COORDS,
-    DEFAULT_CHANNEL_PREFIX,
     JOINT_STATE_COORDS,
     JOINT_STATE_PORTS,
     Channels,
     ForceTorqueToWrench,
+    LcmBus,
     SignalToVector,
     VectorToSignal,
     Watchdog,
@@ -58,27 +60,24 @@ from canopies_drake.station.hardware import (
 )
 from canopies_drake.station.sim_station import Station, make_simulated_station
 
-DEFAULT_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
-
 
 def make_lcm_bridge(
     scenario: Scenario,
     robot: RobotConfig,
     *,
-    lcm_url: str | None = None,
-    lcm: DrakeLcmInterface | None = None,
+    lcm: LcmBus | None = None,
     publish_period: float = 0.01,
     command_timeout: float = 0.1,
-    channel_prefix: str = DEFAULT_CHANNEL_PREFIX,
 ) -> tuple[Diagram, Station]:
-    """The simulated station wired to LCM (give exactly one of ``lcm_url`` and ``lcm``).
+    """The simulated station wired to LCM: ``lcm`` a bus as the hardware interface takes it
+    (:mod:`canopies_drake.station.hardware`), by default the scenario's ``lcm_buses.default``.
 
     The returned diagram exports one output, ``command_watchdog_tripped`` (1), and the station
     is returned for its handles (plant, robot instance) so a caller can set its initial state.
     """
-    channels = Channels(channel_prefix)
+    channels = Channels()
     builder = DiagramBuilder()
-    lcm_system = add_lcm_interface(builder, lcm_url, lcm)
+    lcm_system = add_lcm_interface(builder, twin_bus(scenario) if lcm is None else lcm)
     station = make_simulated_station(scenario, robot)
     diagram = builder.AddNamedSystem("station", station.diagram)
 
@@ -157,12 +156,17 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--scenario", default="home_pose", help="scenario name or YAML path")
     add_overrides_argument(parser)
-    parser.add_argument("--lcm-url", default=DEFAULT_LCM_URL)
+    parser.add_argument(
+        "--lcm-url", help="the LCM URL (default: the scenario's lcm_buses.default.lcm_url)"
+    )
+    parser.add_argument(
+        "--channel-suffix",
+        help="appended to every channel name (default: lcm_buses.default.channel_suffix)",
+    )
     parser.add_argument("--realtime", type=float, default=1.0, help="target real-time rate")
     parser.add_argument("--duration", type=float, default=math.inf, help="simulated seconds")
     parser.add_argument("--publish-period", type=float, default=0.01, help="state period [s]")
     parser.add_argument("--command-timeout", type=float, default=0.1, help="watchdog [s]")
-    parser.add_argument("--channel-prefix", default=DEFAULT_CHANNEL_PREFIX)
     return parser
 
 
@@ -174,21 +178,26 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"lcm_bridge: error: {e}", file=sys.stderr)
         return 2
+    bus = twin_bus(scenario)
+    if args.lcm_url is not None:
+        bus.lcm_url = args.lcm_url
+    if args.channel_suffix is not None:
+        bus.channel_suffix = args.channel_suffix
+    try:
+        check_lcm_buses(scenario.lcm_buses)
+    except ValueError as e:
+        print(f"lcm_bridge: error: --lcm-url: {e}", file=sys.stderr)
+        return 2
     bridge, _ = make_lcm_bridge(
-        scenario,
-        robot,
-        lcm_url=args.lcm_url,
-        publish_period=args.publish_period,
-        command_timeout=args.command_timeout,
-        channel_prefix=args.channel_prefix,
+        scenario, robot, publish_period=args.publish_period, command_timeout=args.command_timeout
     )
     simulator = Simulator(bridge)
     ApplySimulatorConfig(scenario.simulator, simulator)
     simulator.set_target_realtime_rate(args.realtime)
     simulator.Initialize()
     print(
-        f"lcm_bridge: {args.scenario} on {args.lcm_url}, channels {args.channel_prefix}*, "
-        f"real-time rate {args.realtime}",
+        f"lcm_bridge: {args.scenario} on {bus.lcm_url or 'the default LCM URL'}, channels "
+        f"{Channels.prefix}*{bus.channel_suffix}, real-time rate {args.realtime}",
         flush=True,
     )
     start = time.perf_counter()

@@ -9,9 +9,10 @@ jitter, the watchdog's trip time) are ``bench/lcm_twin.py``'s."""
 import numpy as np
 import pytest
 from drake import lcmt_drake_signal, lcmt_force_torque
-from pydrake.lcm import DrakeLcm
+from pydrake.lcm import DrakeLcm, DrakeLcmParams
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, PortDataType
+from pydrake.systems.lcm import ApplyLcmBusConfig
 from pydrake.systems.primitives import LogVectorOutput
 
 from canopies_drake.joint_order import COMMANDED_VELOCITIES, SIDES
@@ -218,12 +219,18 @@ def test_watchdog_in_simulated_time():
         np.testing.assert_array_equal(rig.commands()[-1].val, command)
 
 
-def test_closed_loop_over_memq_matches_the_station():
-    """The interface and the bridge in one diagram on one memq LCM (no wall clock): the
-    trajectory lags the direct one only by the message path, a few ms."""
+@pytest.mark.parametrize("bus", ["drake_lcm", "lcm_buses"])
+def test_closed_loop_over_memq_matches_the_station(bus):
+    """The interface and the bridge in one diagram on one memq LCM (no wall clock), given as
+    a DrakeLcm or as Drake's LcmBuses (ApplyLcmBusConfig, as hardware_sim does, with a channel
+    suffix): the trajectory lags the direct one only by the message path, a few ms."""
     robot = load_robot_config()
-    lcm = DrakeLcm("memq://")
     builder = DiagramBuilder()
+    if bus == "drake_lcm":
+        lcm = DrakeLcm("memq://")
+    else:
+        params = DrakeLcmParams(lcm_url="memq://", channel_suffix="_ROBOT2")
+        lcm = ApplyLcmBusConfig({"default": params}, builder)
     bridge, _ = make_lcm_bridge(scenario(), robot, lcm=lcm, publish_period=PERIOD)
     builder.AddNamedSystem("bridge", bridge)
     interface = builder.AddNamedSystem(
@@ -320,8 +327,8 @@ def test_two_processes_over_udp_drive_the_robot_and_a_dead_link_stops_it():
     the watchdog trips and every later command is zero. How fast and how exactly depends on
     the machine's load, so this asserts neither (bench/lcm_twin.py measures both)."""
     with BridgeProcess() as bridge:
-        lcm = DrakeLcm(bridge.url)
-        command_channel = Channels(bridge.prefix).command("joint_velocity_command")
+        lcm = DrakeLcm(bridge.params)
+        command_channel = Channels().command("joint_velocity_command")
         recorder = Recorder(lcm, {command_channel: lcmt_drake_signal})
         run = run_controller(bridge, lcm, 2.0, kill_at=1.0)
         assert bridge.process.poll() is not None

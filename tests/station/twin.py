@@ -12,6 +12,7 @@ from types import SimpleNamespace
 
 import numpy as np
 from drake import lcmt_drake_signal
+from pydrake.lcm import DrakeLcmParams
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
@@ -119,12 +120,14 @@ def controller_sources(builder, interface):
 
 class BridgeProcess:
     """``python -m canopies_drake.station.lcm_bridge`` on a fresh multicast port and channel
-    prefix, always killed on exit."""
+    suffix (``params``, Drake's DrakeLcmParams of its bus), always killed on exit."""
 
     def __init__(self):
         rng = random.Random(os.urandom(8))
-        self.url = f"udpm://239.255.76.67:{rng.randint(20000, 60000)}?ttl=0"
-        self.prefix = f"TEST{os.getpid()}_{rng.randint(0, 10**6)}_"
+        self.params = DrakeLcmParams(
+            lcm_url=f"udpm://239.255.76.67:{rng.randint(20000, 60000)}?ttl=0",
+            channel_suffix=f"_TEST{os.getpid()}_{rng.randint(0, 10**6)}",
+        )
         self.log = tempfile.TemporaryFile(mode="w+")
         self.process = None
 
@@ -141,9 +144,9 @@ class BridgeProcess:
                 "--set",
                 "station.wrist_ft.torque_noise_std=0",
                 "--lcm-url",
-                self.url,
-                "--channel-prefix",
-                self.prefix,
+                self.params.lcm_url,
+                "--channel-suffix",
+                self.params.channel_suffix,
                 "--realtime",
                 "1.0",
                 "--publish-period",
@@ -205,7 +208,6 @@ def run_controller(bridge, lcm, duration, *, kill_at=None):
             publish_period=PERIOD,
             watchdog_timeout=TIMEOUT,
             wait_for_state_timeout=10.0,
-            channel_prefix=bridge.prefix,
         ),
     )
     controller_sources(builder, interface)
