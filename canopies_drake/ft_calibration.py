@@ -6,15 +6,13 @@ thresholds from data, as a robot commissions its sensors.
 (:func:`canopies_drake.ft_filter.identify_payload`); :func:`calibrate_contact_detector` records
 a contact-free window of the filter's own output and sets the detector's thresholds from it.
 Both run the station and one :class:`canopies_drake.systems.ft_filter.WristFTFilter` in a
-diagram of their own, so they sit above the station and the systems (the builder's layer).
+:class:`canopies_drake.station_rig.StationRig`, so they sit above the station and the systems
+(the builder's layer).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput
 
 from canopies_drake.ft_filter import (
     ContactThresholds,
@@ -25,7 +23,7 @@ from canopies_drake.ft_filter import (
 )
 from canopies_drake.joint_order import arm_slice
 from canopies_drake.scenarios import RobotConfig, Scenario
-from canopies_drake.station.sim_station import make_simulated_station
+from canopies_drake.station_rig import StationRig
 from canopies_drake.systems.ft_filter import WristFTFilter, WristKinematics
 
 #: Wrist joint offsets (Δq5, Δq6, Δq7) [rad] from the start pose, visited in this order: from
@@ -38,59 +36,6 @@ DEFAULT_WRIST_POSES = (
     (1.0, -1.0, 0.0),
     (0.0, -1.0, -1.0),
 )
-
-
-class _StationRun:
-    """The simulated station in a diagram with every input exported (and fixed to zero), the
-    raw wrench and joint positions logged, and optionally one wrist filter wired in."""
-
-    def __init__(self, scenario, robot, side, q0=None, make_filter=None, period=0.002):
-        builder = DiagramBuilder()
-        self.station = make_simulated_station(scenario, robot)
-        station = builder.AddSystem(self.station.diagram)
-        for i in range(station.num_input_ports()):
-            port = station.get_input_port(i)
-            builder.ExportInput(port, port.get_name())
-        q_port = station.GetOutputPort("joint_position_measured")
-        wrench_port = station.GetOutputPort(f"wrench_S_{side}")
-        self.loggers = {
-            "q": LogVectorOutput(q_port, builder, period),
-            "wrench": LogVectorOutput(wrench_port, builder, period),
-        }
-        if make_filter is not None:
-            ft = builder.AddSystem(make_filter())
-            builder.Connect(wrench_port, ft.GetInputPort("wrench_S"))
-            builder.Connect(q_port, ft.GetInputPort("joint_position_measured"))
-            builder.ExportInput(ft.GetInputPort("payload_mass_added"), "payload_mass_added")
-            for name in ("wrench_W_external", "contact", "wrench_S_compensated"):
-                self.loggers[name] = LogVectorOutput(ft.GetOutputPort(name), builder, period)
-                builder.ExportOutput(ft.GetOutputPort(name), name)
-        builder.ExportOutput(q_port, "joint_position_measured")
-        self.diagram = builder.Build()
-        self.context = self.diagram.CreateDefaultContext()
-        self.inputs = {}
-        for i in range(self.diagram.num_input_ports()):
-            port = self.diagram.get_input_port(i)
-            self.inputs[port.get_name()] = port.FixValue(self.context, np.zeros(port.size()))
-        if q0 is not None:
-            self.station.set_robot_positions(self.context, q0)
-        self.simulator = Simulator(self.diagram, self.context)
-        self.simulator.Initialize()
-
-    def set(self, name, value) -> None:
-        self.inputs[name].GetMutableData().set_value(np.asarray(value, float))
-
-    def advance(self, dt: float) -> None:
-        self.simulator.AdvanceTo(self.context.get_time() + dt)
-
-    def out(self, name) -> np.ndarray:
-        return self.diagram.GetOutputPort(name).Eval(self.context).copy()
-
-    def log(self, name, since: float) -> np.ndarray:
-        """Samples (n x size) of logged signal ``name`` from time ``since`` on."""
-        log = self.loggers[name].FindLog(self.context)
-        keep = log.sample_times() >= since - 1e-9
-        return log.data()[:, keep].T
 
 
 def identify_payload_in_simulation(
@@ -111,7 +56,9 @@ def identify_payload_in_simulation(
     ``speed`` rad/s), then hold still for ``settle_time``; the raw wrench averaged over the next
     ``average_time`` and the orientation there are one sample of :func:`identify_payload`.
     """
-    run = _StationRun(scenario, robot, side, q0)
+    run = StationRig(
+        scenario, robot, q0=q0, logged=("joint_position_measured", f"wrench_S_{side}")
+    )
     kinematics = WristKinematics(robot, side)
     commanded = arm_slice(side, "commanded")
     measured = arm_slice(side, "measured")
@@ -130,9 +77,9 @@ def identify_payload_in_simulation(
         run.advance(settle_time)
         since = run.context.get_time()
         run.advance(average_time)
-        q = run.log("q", since).mean(axis=0)
+        q = run.log("joint_position_measured", since).mean(axis=0)
         rotations.append(kinematics.poses(q)[0])
-        wrenches.append(run.log("wrench", since).mean(axis=0))
+        wrenches.append(run.log(f"wrench_S_{side}", since).mean(axis=0))
     return identify_payload(rotations, wrenches)
 
 
@@ -157,10 +104,16 @@ def calibrate_contact_detector(
     """
     config = config or FTFilterConfig()
 
-    def make_filter():
-        return WristFTFilter(robot, side, payload, ContactThresholds.never(), config, period)
-
-    run = _StationRun(scenario, robot, side, q0, make_filter, period)
+    ft = WristFTFilter(robot, side, payload, ContactThresholds.never(), config, period)
+    run = StationRig(
+        scenario,
+        robot,
+        q0=q0,
+        ft_filter=ft,
+        side=side,
+        logged=("wrench_S_compensated",),
+        period=period,
+    )
     run.advance(settle_time + duration)
     window = run.log("wrench_S_compensated", settle_time)
     return calibrate_contact_thresholds(window, config, period)

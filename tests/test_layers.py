@@ -35,6 +35,7 @@ LAYERS = {
     # 3: the builder.
     "diagram": 3,
     "ft_calibration": 3,
+    "station_rig": 3,
     # 4: runs, their folders, analysis, campaigns.
     "runner": 4,
     "run_folder": 4,

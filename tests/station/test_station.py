@@ -6,48 +6,20 @@ from pydrake.math import RotationMatrix
 from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.solvers import Solve
-from pydrake.systems.analysis import Simulator
 
 from canopies_drake.bunch_geometry import P_PG
 from canopies_drake.joint_order import ARM_JOINTS, COMMANDED_VELOCITIES, MEASURED_JOINTS
 from canopies_drake.robot_model import home_positions, make_parser
 from canopies_drake.scenarios import BunchConfig, load_robot_config, load_scenario
 from canopies_drake.station.attachments import _spring_damper
-from canopies_drake.station.sim_station import make_simulated_station
-from tests.station.twin import INPUT_SIZES
+from canopies_drake.station_rig import StationRig
 
 G = 9.81
 TOOL_MASS = 0.65
 
 
-class Rig:
-    """A station in a simulator with every input fixed, and helpers to poke it."""
-
-    def __init__(self, scenario, robot, q0=None):
-        self.station = make_simulated_station(scenario, robot)
-        self.diagram = self.station.diagram
-        self.context = self.diagram.CreateDefaultContext()
-        self.inputs = {
-            n: self.diagram.GetInputPort(n).FixValue(self.context, np.zeros(k))
-            for n, k in INPUT_SIZES.items()
-        }
-        if q0 is not None:
-            self.station.set_robot_positions(self.context, q0)
-        self.simulator = Simulator(self.diagram, self.context)
-        self.simulator.Initialize()
-
-    def set(self, name, value):
-        self.inputs[name].GetMutableData().set_value(np.asarray(value, float))
-
-    def out(self, name):
-        return self.diagram.GetOutputPort(name).Eval(self.context).copy()
-
-    def advance(self, dt):
-        self.simulator.AdvanceTo(self.context.get_time() + dt)
-
-    def frame_pose(self, name):
-        plant = self.station.plant
-        return plant.GetFrameByName(name).CalcPoseInWorld(plant.GetMyContextFromRoot(self.context))
+class Rig(StationRig):
+    """The station rig with the wrist wrench in W."""
 
     def wrench_W(self, side):
         """The raw wrist wrench's force re-expressed in W."""
@@ -169,7 +141,7 @@ def test_bunch_is_held_on_the_vine_cut_carried_weighed_and_dropped_into_the_box(
     # The bunch grows where the left tool's centre point is, so closing the gripper grasps it.
     top = p_WT - P_PG
     bunch = BunchConfig(name="bunch", peduncle_top=list(top), mass=mass)
-    rig = Rig(quiet_scenario([bunch]), robot, q0)
+    rig = Rig(quiet_scenario([bunch]), robot, q0=q0)
     body = rig.station.plant.GetBodyByName("peduncle", rig.station.bunches[0].model_instance)
 
     def bunch_position():

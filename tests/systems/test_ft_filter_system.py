@@ -6,9 +6,6 @@ from pydrake.math import RotationMatrix
 from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.solvers import Solve
-from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput
 
 from canopies_drake.bunch_geometry import P_PG, bunch_mass_properties
 from canopies_drake.ft_calibration import calibrate_contact_detector, identify_payload_in_simulation
@@ -17,7 +14,7 @@ from canopies_drake.joint_order import ARM_JOINTS, MEASURED_JOINTS, arm_slice
 from canopies_drake.robot_model import home_positions, make_parser
 from canopies_drake.scenarios import BunchConfig, FTFilterConfig, load_robot_config, load_scenario
 from canopies_drake.station.robot_sdf import FINGER_STROKE
-from canopies_drake.station.sim_station import make_simulated_station
+from canopies_drake.station_rig import StationRig
 from canopies_drake.systems.ft_filter import WristFTFilter, WristKinematics
 
 SIDE = "left"
@@ -54,54 +51,29 @@ def thresholds(robot, payload):
     return calibrate_contact_detector(scenario(), robot, SIDE, payload, duration=1.0)
 
 
-class Rig:
+class Rig(StationRig):
     """Station plus the left wrist filter; every input fixed, the filter's outputs logged."""
 
     def __init__(self, robot, payload, thresholds, scenario_, q0=None):
-        builder = DiagramBuilder()
-        self.station = make_simulated_station(scenario_, robot)
-        station = builder.AddSystem(self.station.diagram)
-        self.filter = builder.AddSystem(WristFTFilter(robot, SIDE, payload, thresholds))
-        builder.Connect(
-            station.GetOutputPort(f"wrench_S_{SIDE}"), self.filter.GetInputPort("wrench_S")
+        super().__init__(
+            scenario_,
+            robot,
+            q0=q0,
+            ft_filter=WristFTFilter(robot, SIDE, payload, thresholds),
+            side=SIDE,
+            logged=(
+                "wrench_W_external",
+                "contact",
+                "wrench_S_compensated",
+                "joint_position_measured",
+                f"wrench_S_{SIDE}",
+            ),
+            period=PERIOD,
         )
-        q_port = station.GetOutputPort("joint_position_measured")
-        builder.Connect(q_port, self.filter.GetInputPort("joint_position_measured"))
-        for i in range(station.num_input_ports()):
-            builder.ExportInput(station.get_input_port(i), station.get_input_port(i).get_name())
-        builder.ExportInput(self.filter.GetInputPort("payload_mass_added"), "payload_mass_added")
-        self.logs = {
-            name: LogVectorOutput(self.filter.GetOutputPort(name), builder, PERIOD)
-            for name in ("wrench_W_external", "contact", "wrench_S_compensated")
-        }
-        self.logs["raw"] = LogVectorOutput(station.GetOutputPort(f"wrench_S_{SIDE}"), builder)
-        self.logs["q"] = LogVectorOutput(q_port, builder, PERIOD)
-        self.diagram = builder.Build()
-        self.context = self.diagram.CreateDefaultContext()
-        self.inputs = {}
-        for i in range(self.diagram.num_input_ports()):
-            port = self.diagram.get_input_port(i)
-            self.inputs[port.get_name()] = port.FixValue(self.context, np.zeros(port.size()))
-        if q0 is not None:
-            self.station.set_robot_positions(self.context, q0)  # the plant finds itself in the root
-        self.simulator = Simulator(self.diagram, self.context)
-        self.simulator.Initialize()
-
-    def set(self, name, value):
-        self.inputs[name].GetMutableData().set_value(np.asarray(value, float))
-
-    def advance(self, dt):
-        self.simulator.AdvanceTo(self.context.get_time() + dt)
-
-    def last(self, name, duration):
-        """The samples of the last ``duration`` seconds, one row each."""
-        log = self.logs[name].FindLog(self.context)
-        keep = log.sample_times() > self.context.get_time() - duration + 1e-9
-        return log.data()[:, keep].T
 
     def move_wrist(self, offset, speed=1.5):
         """Drives the left wrist joints 5–7 by ``offset`` (rad) and stops."""
-        q = self.last("q", PERIOD)[-1]
+        q = self.last("joint_position_measured", PERIOD)[-1]
         duration = max(0.1, np.max(np.abs(offset)) / speed)
         command = np.zeros(18)
         command[WRIST_CMD] = np.asarray(offset) / duration
@@ -150,7 +122,9 @@ def test_compensated_wrench_is_zero_at_rest_in_poses_not_used_to_identify(
         # leaves out), which the detector rightly reports; at rest again that is over.
         rig.advance(0.5)
         # (The servo holds its reference within 0.05 rad of the lagging joint while starting.)
-        np.testing.assert_allclose(rig.last("q", 0.1)[:, WRIST_Q].mean(axis=0), target, atol=0.05)
+        np.testing.assert_allclose(
+            rig.last("joint_position_measured", 0.1)[:, WRIST_Q].mean(axis=0), target, atol=0.05
+        )
         w = rig.last("wrench_S_compensated", 0.1).mean(axis=0)
         assert np.linalg.norm(w[:3]) < 0.03 and np.linalg.norm(w[3:]) < 5e-3, w
         assert not rig.last("contact", 0.15).any()
@@ -275,8 +249,8 @@ def test_a_grasped_bunch_is_weighed_and_compensated(robot, payload, thresholds):
     # Weighed offline from a static window of raw readings (numpy core)...
     rig.advance(0.2)
     kinematics = WristKinematics(robot, SIDE)
-    R_WS = kinematics.poses(rig.last("q", 0.2).mean(axis=0))[0]
-    raw = rig.last("raw", 0.2)
+    R_WS = kinematics.poses(rig.last("joint_position_measured", 0.2).mean(axis=0))[0]
+    raw = rig.last(f"wrench_S_{SIDE}", 0.2)
     added, p_S = estimate_added_mass(payload, R_WS, raw, kinematics.p_ST)
     assert added == pytest.approx(mass, rel=0.02)
     residual = add_point_mass(payload, added, p_S).compensate(R_WS, raw).mean(axis=0)
