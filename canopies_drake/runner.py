@@ -336,9 +336,9 @@ CHATTER_SWING = 0.2
 
 def motion_figures(robot, arrays) -> dict:
     """How the robot moved: the largest measured joint speed over its velocity limit (torso
-    and arms, Table 1's hardware limits), and command chatter: per commanded velocity, the
-    reversals (extrema of the command at least ``CHATTER_SWING`` of its limit from the previous
-    one) per second; the largest of them and whose it is."""
+    and arms, Table 1's hardware limits) and whose it is, and command chatter: per commanded
+    velocity, the reversals (extrema of the command at least ``CHATTER_SWING`` of its limit
+    from the previous one) per second; the largest of them and whose it is."""
     from canopies_drake.hqp.hierarchy import command_limits
 
     _, _, v_lo, v_hi = command_limits(robot)
@@ -348,8 +348,10 @@ def motion_figures(robot, arrays) -> dict:
     seconds = max(float(arrays["t"][-1] - arrays["t"][0]), 1e-9) if len(arrays["t"]) else 1e-9
     reversals = [_reversals(command[:, j]) / seconds for j in range(command.shape[1])]
     worst = int(np.argmax(reversals))
+    fastest = int(np.argmax(measured.max(axis=0))) if measured.size else None
     return {
         "largest_velocity_ratio": float(measured.max()) if measured.size else 0.0,
+        "largest_velocity_joint": None if fastest is None else MEASURED_JOINTS[3 + fastest],
         "chatter_reversals_per_s": float(reversals[worst]),
         "chatter_command": COMMANDED_VELOCITIES[worst],
     }

@@ -6,7 +6,9 @@ import gc
 import numpy as np
 import pytest
 
-from canopies_drake.runner import frozen_heap, help_sequence_ok
+from canopies_drake.joint_order import COMMANDED_VELOCITIES, MEASURED_JOINTS
+from canopies_drake.runner import frozen_heap, help_sequence_ok, motion_figures
+from canopies_drake.scenarios import load_robot_config
 
 
 def test_help_is_followed_by_the_guided_phase_before_the_cut():
@@ -96,3 +98,21 @@ def test_a_bunch_counts_in_the_box_by_its_centre_of_mass(where, upside_down, ins
     body = plant.GetBodyByName("peduncle", station.bunches[0].model_instance)
     plant.SetFreeBodyPose(pc, body, X_WB @ RigidTransform(turn, where))
     assert bunch_in_box(station, context, 0) == inside
+
+
+def test_motion_figures_name_the_fastest_joint_by_its_own_limit():
+    """The wrist at 2.1 rad/s (1.077 of its 1.95) beats the torso yaw at 0.72 (1.029 of its
+    0.7), although the wrist is not the largest speed of all (the base's 3 m/s is not judged)."""
+    n = 50
+    arrays = {
+        "t": np.arange(n) * 0.01,
+        "joint_velocity_measured": np.zeros((n, len(MEASURED_JOINTS))),
+        "joint_velocity_command": np.zeros((n, len(COMMANDED_VELOCITIES))),
+    }
+    v = arrays["joint_velocity_measured"]
+    v[10, MEASURED_JOINTS.index("base_x")] = 3.0
+    v[20, MEASURED_JOINTS.index("torso_yaw")] = 0.72
+    v[30, MEASURED_JOINTS.index("right_arm_7")] = -2.1
+    figures = motion_figures(load_robot_config(), arrays)
+    assert figures["largest_velocity_ratio"] == pytest.approx(2.1 / 1.95)
+    assert figures["largest_velocity_joint"] == "right_arm_7"

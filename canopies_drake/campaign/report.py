@@ -277,10 +277,17 @@ def _per_s(x: float) -> str:
     return "-" if math.isnan(x) else f"{x:.2f}"
 
 
+def _fastest(m: Motion) -> str:
+    """``run N (joint)`` of the largest speed ratio, ``-`` without one."""
+    if m.fastest_run is None:
+        return "-"
+    return f"run {m.fastest_run}" + (f" ({m.fastest_joint})" if m.fastest_joint else "")
+
+
 def _motion(m: Motion) -> list[str]:
     """The largest joint speed over its limit per run (min, median, p99, max, runs past
-    :data:`VELOCITY_RATIO_TARGET`) and the chatter per run [reversals/s] with the command
-    named most often among the most chattering runs."""
+    :data:`VELOCITY_RATIO_TARGET`, the fastest run and its joint) and the chatter per run
+    [reversals/s] with the command named most often among the most chattering runs."""
     v, c = m.velocity_ratio, m.chatter
     if not v.n and not c.n:
         return ["", "motion: no run has motion figures (no harvest or lab run, or an older table)"]
@@ -292,10 +299,18 @@ def _motion(m: Motion) -> list[str]:
     ]
     lines += _align(
         [
-            ["runs", "min", "median", "p99", "max", f"above {target}"],
-            [str(v.n), _ratio(v.min), _ratio(v.median), _ratio(v.p99), _ratio(v.max), str(v.above)],
+            ["runs", "min", "median", "p99", "max", f"above {target}", "fastest"],
+            [
+                str(v.n),
+                _ratio(v.min),
+                _ratio(v.median),
+                _ratio(v.p99),
+                _ratio(v.max),
+                str(v.above),
+                _fastest(m),
+            ],
         ],
-        [True] * 6,
+        [True] * 6 + [False],
     )
     worst = "-"
     if m.worst_command is not None:

@@ -54,6 +54,8 @@ are null but in ``harvest`` runs, the motion columns but in ``harvest`` and ``la
 ``largest_limit_excess``       largest joint position past its limit [rad or m]
 ``largest_velocity_ratio``     largest measured joint speed (torso and arms) over its velocity
                                limit, over the run (1 = at the limit; dimensionless)
+``largest_velocity_joint``     which joint that is (a name of :data:`canopies_drake.
+                               joint_order.MEASURED_JOINTS`, string)
 ``chatter_reversals_per_s``    command chatter: reversals per second (turns of at least 20 % of
                                its limit) of the commanded velocity that reverses most [1/s]
 ``chatter_command``            which commanded velocity that is (a name of :data:`canopies_
@@ -136,6 +138,7 @@ _RESULT_TYPES: list[tuple[str, pa.DataType]] = [
     *((f"min_cbf_margin_{t}", pa.float64()) for t in CBF_TASKS),
     ("largest_limit_excess", pa.float64()),
     ("largest_velocity_ratio", pa.float64()),
+    ("largest_velocity_joint", pa.string()),
     ("chatter_reversals_per_s", pa.float64()),
     ("chatter_command", pa.string()),
     *((f"fault_{k}", pa.int64()) for k in FAULT_KINDS),

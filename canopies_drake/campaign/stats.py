@@ -424,13 +424,17 @@ class Motion:
     over its limit per run (dimensionless; ``above`` counts the runs past
     :data:`VELOCITY_RATIO_TARGET`), that of the command chatter per run [reversals/s], and among
     the ``worst_runs`` most chattering runs the commanded velocity named most often
-    (``worst_command``, None without any) and in how many of them (``worst_command_runs``)."""
+    (``worst_command``, None without any) and in how many of them (``worst_command_runs``).
+    ``fastest_run`` is the run of the largest ratio and ``fastest_joint`` its joint (None
+    without a ratio, or a table without the joint column)."""
 
     velocity_ratio: Distribution
     chatter: Distribution
     worst_runs: int
     worst_command: str | None
     worst_command_runs: int
+    fastest_run: int | None = None
+    fastest_joint: str | None = None
 
 
 def motion(table: pa.Table, worst_share: float = WORST_CHATTER_SHARE) -> Motion:
@@ -447,14 +451,20 @@ def motion(table: pa.Table, worst_share: float = WORST_CHATTER_SHARE) -> Motion:
         order = counted[np.argsort(-chatter[counted], kind="stable")][:worst]
         tally = Counter(commands[i] for i in order if commands[i] is not None)
     command, runs = tally.most_common(1)[0] if tally else (None, 0)
+    ratios = floats(table, "largest_velocity_ratio")
+    fastest_run = fastest_joint = None
+    if np.isfinite(ratios).any():
+        i = int(np.nanargmax(ratios))
+        fastest_run = int(_values(table, "run")[i])
+        fastest_joint = _values(table, "largest_velocity_joint")[i]
     return Motion(
-        velocity_ratio=distribution(
-            floats(table, "largest_velocity_ratio"), ceiling=VELOCITY_RATIO_TARGET
-        ),
+        velocity_ratio=distribution(ratios, ceiling=VELOCITY_RATIO_TARGET),
         chatter=distribution(chatter),
         worst_runs=worst,
         worst_command=command,
         worst_command_runs=runs,
+        fastest_run=fastest_run,
+        fastest_joint=fastest_joint,
     )
 
 

@@ -115,11 +115,13 @@ def bunch_columns(layout, events: list[dict], harvest: bool) -> dict:
 def motion_columns(summary: dict) -> dict:
     """The motion columns from a summary's :func:`canopies_drake.runner.motion_figures` (top
     level keys; absent, e.g. in a ``hold`` run or one stopped before its figures: nulls):
-    the largest measured joint speed over its limit (dimensionless), the chatter of the most
-    reversing command [reversals/s] and its name."""
+    the largest measured joint speed over its limit (dimensionless) and that joint's name, the
+    chatter of the most reversing command [reversals/s] and its name."""
     command = summary.get("chatter_command")
+    joint = summary.get("largest_velocity_joint")
     return {
         "largest_velocity_ratio": _float(summary.get("largest_velocity_ratio")),
+        "largest_velocity_joint": None if joint is None else str(joint),
         "chatter_reversals_per_s": _float(summary.get("chatter_reversals_per_s")),
         "chatter_command": None if command is None else str(command),
     }

@@ -367,6 +367,7 @@ VELOCITY_RATIOS = [0.8] * 8 + [1.02] * 5 + [0.5, 0.9, 1.0, 1.04, 1.06, 1.1, 1.2]
 CHATTER = {3: (2.0, "right_arm_2"), 7: (3.5, "torso_lift"), 12: (2.5, "torso_lift")}
 MOTION_COLUMNS = (
     "largest_velocity_ratio",
+    "largest_velocity_joint",
     "chatter_reversals_per_s",
     "chatter_command",
     "bunches_head_only",
@@ -394,6 +395,7 @@ def motion_table() -> pa.Table:
             help_requests_occluded=head_only - min(head_only, 1),
             help_requests_head_only=head_only - min(head_only, 1),
             largest_velocity_ratio=VELOCITY_RATIOS[i],
+            largest_velocity_joint="right_arm_7" if i == 19 else "torso_lift",
             chatter_reversals_per_s=chatter,
             chatter_command=command,
         )
@@ -411,6 +413,7 @@ def test_motion_figures_count_the_runs_past_the_target_and_the_worst_runs_comman
     assert (c.n, c.median, c.max) == (20, 0.5, 3.5)
     assert c.p99 == pytest.approx(2.5 + 0.81 * 1.0)
     assert (m.worst_runs, m.worst_command, m.worst_command_runs) == (2, "torso_lift", 2)
+    assert (m.fastest_run, m.fastest_joint) == (19, "right_arm_7")  # the 1.2
     # The worst 3 of 20 (ceil(2.4)) add run 3's right_arm_2; the worst 10 add left_arm_1 x 7.
     assert motion(motion_table(), worst_share=0.12).worst_command_runs == 2
     assert motion(motion_table(), worst_share=0.5).worst_command == "left_arm_1"
@@ -437,9 +440,11 @@ def test_the_report_prints_the_motion_and_the_wrist_retries():
         "wrist camera, 6 help requests for them" in lines
     )
     speed = _block(lines, "motion: largest measured joint speed over its velocity limit")
-    assert speed[0].split() == ["runs", "min", "median", "p99", "max", "above", "1.05"]
-    assert speed[1].split() == ["20", "0.500", "0.950", "1.181", "1.200", "3"]
-    assert len({len(line) for line in speed}) == 1  # aligned
+    assert speed[0].split() == ["runs", "min", "median", "p99", "max", "above", "1.05", "fastest"]
+    assert speed[1].split() == ["20", "0.500", "0.950", "1.181", "1.200", "3", "run", "19"] + [
+        "(right_arm_7)"
+    ]
+    assert speed[0].index("fastest") == speed[1].index("run 19")  # aligned
     chatter = _block(lines, "motion: command chatter per run")
     assert chatter[0].split()[:4] == ["runs", "median", "p99", "max"]
     assert chatter[1].split() == ["20", "0.50", "3.31", "3.50", "torso_lift", "(2", "of", "2)"]
@@ -453,6 +458,7 @@ def test_a_table_from_before_the_motion_columns_still_reports():
     assert "passed 20 of 21 runs" in text and "failures (1; those with an error first)" in text
     m = motion(old)
     assert m.velocity_ratio.n == 0 and m.worst_command is None and math.isnan(m.chatter.max)
+    assert m.fastest_run is None and m.fastest_joint is None
     assert wrist_retry(old).runs == 0
 
 

@@ -134,6 +134,7 @@ def test_a_row_counts_the_wrist_cameras_finds_and_the_motion_figures():
     summary = _harvest_summary()
     summary.update(
         largest_velocity_ratio=1.0625,
+        largest_velocity_joint="left_arm_5",
         chatter_reversals_per_s=0.75,
         chatter_command="right_arm_4",
     )
@@ -143,7 +144,7 @@ def test_a_row_counts_the_wrist_cameras_finds_and_the_motion_figures():
     assert row["found_by_wrist"] == 1
     assert (row["help_requests"], row["help_requests_occluded"]) == (3, 3)
     assert row["help_requests_head_only"] == 2  # peek_again, asked twice; hidden is not one
-    assert row["largest_velocity_ratio"] == 1.0625
+    assert row["largest_velocity_ratio"] == 1.0625 and row["largest_velocity_joint"] == "left_arm_5"
     assert row["chatter_reversals_per_s"] == 0.75 and row["chatter_command"] == "right_arm_4"
     t = table(CampaignSpec(scenario="semi_autonomous_harvest", runs=1), [row])
     assert t.column("chatter_command").to_pylist() == ["right_arm_4"]
@@ -158,7 +159,12 @@ def test_a_hold_run_has_no_help_wrist_or_motion_figures():
     assert (row["bunches_occluded"], row["bunches_head_only"]) == (3, 2)  # the row's layout
     for name in ("help_requests", "help_requests_head_only", "found_by_wrist"):
         assert row[name] is None, name
-    for name in ("largest_velocity_ratio", "chatter_reversals_per_s", "chatter_command"):
+    for name in (
+        "largest_velocity_ratio",
+        "largest_velocity_joint",
+        "chatter_reversals_per_s",
+        "chatter_command",
+    ):
         assert row[name] is None, name
     assert row["passed"] is True
 
