@@ -56,9 +56,7 @@ def identify_payload_in_simulation(
     ``speed`` rad/s), then hold still for ``settle_time``; the raw wrench averaged over the next
     ``average_time`` and the orientation there are one sample of :func:`identify_payload`.
     """
-    run = StationRig(
-        scenario, robot, q0=q0, logged=("joint_position_measured", f"wrench_S_{side}")
-    )
+    run = StationRig(scenario, robot, q0=q0, logged=("joint_position_measured", f"wrench_S_{side}"))
     kinematics = WristKinematics(robot, side)
     commanded = arm_slice(side, "commanded")
     measured = arm_slice(side, "measured")
