@@ -1,4 +1,4 @@
-"""Benchmark: real-time factor of the whole semi-autonomous harvest (target: >= 3x).
+"""Benchmark: real-time factor of the whole semi-autonomous harvest (target: >= 10x by CPU time).
 
 Scenario ``semi_autonomous_harvest`` as configured (rendered head and wrist cameras):
 the cameras miss the occluded peduncle, the FSM asks for help, the simulated operator guides
@@ -8,21 +8,26 @@ replaces the rendered perception with the scripted table (the cost of the rest).
 advances in 0.1 s steps, as the integration tests do.
 
 The run is repeated ``--repeats`` times (5), each from a freshly built diagram. Prints, per run,
-simulated time, wall time (and the process's CPU time: on a shared machine a wall time above it
-means other jobs took the cores) and the real-time factor. This machine has slow spells, when a
-run takes up to twice as long in user CPU time with no other job in sight (a small Python and
-numpy workload timed alongside did not show them, so they hit the simulation's memory traffic
-harder); they come and go within minutes. So the target is judged on the best run, as
-``timeit`` reports the fastest of its repeats: every run does the same work (the same events at
-the same times), so a slower one measures the machine's interference, not the code. The median
-is printed next to it. Then the run's events (help
+simulated time, the process's CPU time (``time.process_time``: every thread of the process,
+user + system) and wall time, and the real-time factor by each: simulated seconds per CPU
+second, and per wall second beside it. The target is judged on CPU time, which other jobs on a
+shared machine do not inflate the way they inflate wall time (a wall time above the CPU time
+means they took the cores). Contention still costs some CPU time (caches, memory traffic), and
+this machine has slow spells, when a run takes up to twice as long in user CPU time with no
+other job in sight; they come and go within minutes. So the target is judged on the best run,
+as ``timeit`` reports the fastest of its repeats: every run does the same work (the same events
+at the same times), so a slower one measures the machine's interference, not the code. The
+median is printed next to it. Peak RSS (``resource.getrusage(RUSAGE_SELF).ru_maxrss``, imports
+and diagram build included) is printed after the first harvest and after the last: pydrake
+keeps every diagram built (NOTES), so the growth between them is that leak, not one harvest's
+need. Then the run's events (help
 request, guided end, grasp, cut, release, ...), so a change of behaviour shows; then, in one
 more run under cProfile (``--no-profile`` skips it), where the wall time goes, per project
 module (the systems' callbacks) and Drake's C++ (plant step, framework), each Python built-in or
 library call charged to the project module that made it. cProfile slows Python code down, so the
-shares overstate the Python systems somewhat. Last, one JSON line
-``{"sim_s": .., "wall_s": [..], "rtf": [..], "rtf_best": .., "rtf_median": ..}`` of the plain
-runs.
+shares overstate the Python systems somewhat. Last, one JSON line of the plain runs: simulated
+seconds, CPU and wall seconds per run, the real-time factors by CPU time (judged) and by wall
+time, their best and median, the peak RSS, and which clock each figure is on.
 
     .venv/bin/python bench/harvest_rtf.py [--scripted] [--set key=value ...] [--cap 90]
                                           [--repeats 5] [--no-profile] [--top 25]
@@ -33,7 +38,9 @@ from __future__ import annotations
 import argparse
 import cProfile
 import json
+import os
 import pstats
+import resource
 import statistics
 import time
 from collections import defaultdict
@@ -51,7 +58,7 @@ _KEY_EVENTS = ("help_request", "guided_end", "grasp", "cut", "release")
 
 
 #: The issue's real-time factor target for this run.
-TARGET_RTF = 3.0
+TARGET_RTF = 10.0
 
 
 def build(scripted: bool, overrides: list[str]):
@@ -139,26 +146,34 @@ def main():
 
     if args.repeats < 1:
         parser.error("--repeats: expected at least 1")
-    walls, rtfs, histories = [], [], set()
+    walls, cpus, rtfs, rtfs_wall, histories, rss = [], [], [], [], set(), []
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    print(f"{os.cpu_count()} CPUs, load average {load}")
     for i in range(args.repeats):
         t0 = time.perf_counter()
         h = build(args.scripted, args.overrides)
         build_s = time.perf_counter() - t0
         sim_s, wall_s, cpu_s, phase, events = run(h, args.cap)
         walls.append(wall_s)
-        rtfs.append(sim_s / wall_s)
+        cpus.append(cpu_s)
+        rtfs.append(sim_s / cpu_s)
+        rtfs_wall.append(sim_s / wall_s)
+        rss.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
         histories.add((sim_s, tuple((e.time, e.kind, e.phase) for e in events)))
         print(
-            f"run {i + 1}: simulated {sim_s:.2f} s in {wall_s:.2f} s wall ({cpu_s:.2f} s CPU; "
-            f"build {build_s:.2f} s not counted): real-time factor {rtfs[-1]:.2f}"
+            f"run {i + 1}: simulated {sim_s:.2f} s in {cpu_s:.2f} s CPU ({wall_s:.2f} s wall; "
+            f"build {build_s:.2f} s not counted): real-time factor {rtfs[-1]:.2f} by CPU time, "
+            f"{rtfs_wall[-1]:.2f} by wall time; peak RSS so far {rss[-1]:.0f} MB"
         )
     best, median = max(rtfs), statistics.median(rtfs)
     # The best run stands for all of them only if they all did the same work.
     print(f"every run had the same events at the same times: {len(histories) == 1}")
     print(
-        f"real-time factor, best of {args.repeats}: {best:.2f} (target {TARGET_RTF:.1f}: "
-        f"{'met' if best >= TARGET_RTF else 'not met'}); median {median:.2f}"
+        f"real-time factor by CPU time, best of {args.repeats}: {best:.2f} (target "
+        f"{TARGET_RTF:.1f}: {'met' if best >= TARGET_RTF else 'not met'}); median {median:.2f}; "
+        f"by wall time best {max(rtfs_wall):.2f}, median {statistics.median(rtfs_wall):.2f}"
     )
+    print(f"peak RSS after one harvest {rss[0]:.0f} MB, after {args.repeats}: {rss[-1]:.0f} MB")
     print(f"final phase: {phase.name}")
     print("events:")
     for e in events:
@@ -187,11 +202,23 @@ def main():
     print(
         json.dumps(
             {
+                "clock": "rtf: simulated s per process CPU s (time.process_time), judged; "
+                "rtf_wall: per wall s (time.perf_counter); rss: getrusage ru_maxrss",
                 "sim_s": round(sim_s, 3),
+                "cpu_s": [round(c, 3) for c in cpus],
                 "wall_s": [round(w, 3) for w in walls],
                 "rtf": [round(r, 3) for r in rtfs],
                 "rtf_best": round(best, 3),
                 "rtf_median": round(median, 3),
+                "rtf_wall": [round(r, 3) for r in rtfs_wall],
+                "rtf_wall_best": round(max(rtfs_wall), 3),
+                "rtf_wall_median": round(statistics.median(rtfs_wall), 3),
+                "target_rtf": TARGET_RTF,
+                "met": best >= TARGET_RTF,
+                "peak_rss_mb_one_harvest": round(rss[0], 1),
+                "peak_rss_mb_all_runs": round(rss[-1], 1),
+                "load_average": [round(x, 2) for x in os.getloadavg()],
+                "scripted": args.scripted,
             }
         )
     )
