@@ -590,7 +590,7 @@ def main():
         "instrumented_total",
     )
     t = {k: [] for k in names}
-    collision_rows, recorded = [], []
+    collision_rows, recorded, level_ns = [], [], []
     q = home.copy()
     cpu0, thread0 = time.process_time_ns(), time.thread_time_ns()
     with c_stdout_silenced():
@@ -641,6 +641,7 @@ def main():
                     t[part].append(timed.times_s[part] * 1e9)
                 t["daqp"].append(daqp_ns)
                 t["instrumented_total"].append(timed_ns)
+                level_ns.append(np.asarray(timed.solution.level_times_s) * 1e9)
                 recorded.append(recorder.copy())
                 if k % 10 == 0:
                     collision_rows.append(collide.rows_at(q, influence))
@@ -667,6 +668,7 @@ def main():
         differences.append(float(np.abs(solution.qdot - qd_bare).max()))
 
     figures = {k: stats(v) for k, v in t.items()}
+    per_level = dict(zip(rows, (stats(v) for v in np.array(level_ns).T), strict=True))
     wrapper_over = stats(np.subtract(t["wrapper_step"], t["wrapper_inner"]))
     cascade_figures = {k: stats(v) for k, v in c.items()}
     p, d, dc, lg = (
@@ -722,6 +724,8 @@ def main():
     line("  task rows", figures["rows"])
     line("  cascade (+ fault monitor)", figures["cascade"])
     line("    of which inside daqp", figures["daqp"])
+    for name, f in per_level.items():
+        line(f"    level {name} (assembly, QP, slack)", f)
     print("HQPControllerSystem in a diagram, one Simulator.AdvanceTo(+period):")
     line("  whole step", figures["wrapper_step"])
     line("  core tick inside it", figures["wrapper_inner"])
@@ -771,6 +775,7 @@ def main():
                 "diffik_collision_influence_m": influence,
                 "diffik_collision_rows_median": float(np.median(collision_rows)),
                 "tick": figures,
+                "cascade_levels": per_level,
                 "wrapper_plus_simulator_step": wrapper_over,
                 "cascade_on_recorded_rows": cascade_figures,
                 "bare_failures": bare.failures,
