@@ -3,31 +3,31 @@
 Scenario ``semi_autonomous_harvest`` as configured (rendered head and wrist cameras):
 the cameras miss the occluded peduncle, the FSM asks for help, the simulated operator guides
 the tool, and the robot grasps, cuts, releases the bunch over the box and goes home; the run
-ends in phase DONE after ~46 s of simulated time (capped at ``--cap`` s). ``--scripted``
+ends in phase DONE after ~42.5 s of simulated time (capped at ``--cap`` s). ``--scripted``
 replaces the rendered perception with the scripted table (the cost of the rest). The simulator
 advances in 0.1 s steps, as the integration tests do.
 
 The run is repeated ``--repeats`` times (5), each from a freshly built diagram. Prints, per run,
-simulated time, the process's CPU time (``time.process_time``: every thread of the process,
-user + system) and wall time, and the real-time factor by each: simulated seconds per CPU
-second, and per wall second beside it. The target is judged on CPU time, which other jobs on a
-shared machine do not inflate the way they inflate wall time (a wall time above the CPU time
-means they took the cores). Contention still costs some CPU time (caches, memory traffic), and
-this machine has slow spells, when a run takes up to twice as long in user CPU time with no
-other job in sight; they come and go within minutes. So the target is judged on the best run,
-as ``timeit`` reports the fastest of its repeats: every run does the same work (the same events
-at the same times), so a slower one measures the machine's interference, not the code. The
-median is printed next to it. Peak RSS (``resource.getrusage(RUSAGE_SELF).ru_maxrss``, imports
-and diagram build included) is printed after the first harvest and after the last: pydrake
-keeps every diagram built (NOTES), so the growth between them is that leak, not one harvest's
-need. Then the run's events (help
-request, guided end, grasp, cut, release, ...), so a change of behaviour shows; then, in one
-more run under cProfile (``--no-profile`` skips it), where the wall time goes, per project
-module (the systems' callbacks) and Drake's C++ (plant step, framework), each Python built-in or
-library call charged to the project module that made it. cProfile slows Python code down, so the
-shares overstate the Python systems somewhat. Last, one JSON line of the plain runs: simulated
-seconds, CPU and wall seconds per run, the real-time factors by CPU time (judged) and by wall
-time, their best and median, the peak RSS, and which clock each figure is on.
+simulated time, the process's CPU time (``time.process_time``: every thread of the process, user
++ system) and wall time, and the real-time factor by each: simulated seconds per CPU second, and
+per wall second beside it. The target is judged on CPU time, which other jobs on a shared
+machine do not inflate the way they inflate wall time (a wall time above the CPU time means they
+took the cores). Contention still costs some CPU time (caches, memory traffic), and this machine
+has slow spells, when a run takes up to twice as long in user CPU time with no other job in
+sight; they come and go within minutes. So the target is judged on the best run, as ``timeit``
+reports the fastest of its repeats: every run does the same work (the same events at the same
+times), so a slower one measures the machine's interference, not the code. The median is printed
+next to it. Peak RSS (``resource.getrusage(RUSAGE_SELF).ru_maxrss``, imports and diagram build
+included) is printed after the first harvest and after the last: pydrake keeps every diagram
+built (NOTES), so the growth between them is that leak, not one harvest's need. Then the run's
+events (help request, guided end, grasp, cut, release, ...), so a change of behaviour shows;
+then, in one more run under cProfile (``--no-profile`` skips it), where the wall time goes, per
+project module (the systems' callbacks) and Drake's C++ (plant step, framework), each Python
+built-in or library call charged to the project module that made it. cProfile slows Python code
+down, so the shares overstate the Python systems somewhat. Last, one JSON line of the plain
+runs: simulated seconds, CPU and wall seconds per run, the real-time factors by CPU time
+(judged) and by wall time, their best and median, the peak RSS, and which clock each figure is
+on.
 
     .venv/bin/python bench/harvest_rtf.py [--scripted] [--set key=value ...] [--cap 90]
                                           [--repeats 5] [--no-profile] [--top 25]
