@@ -132,13 +132,13 @@ class HQPController:
         if head is not None:
             arrays["head_position_measured"] = np.asarray(head, float)
         for side, ref in inputs.references.items():
-            arrays[f"pose_desired_{side}"] = np.r_[ref.p, ref.quaternion_wxyz]
+            arrays[f"pose_desired_{side}"] = np.concatenate((ref.p, ref.quaternion_wxyz))
             arrays[f"V_WE_desired_{side}"] = np.asarray(ref.velocity, float)
             arrays[f"A_WE_desired_{side}"] = np.asarray(ref.acceleration, float)
         for side, wrench in inputs.wrench_W.items():
             arrays[f"wrench_W_external_{side}"] = np.asarray(wrench, float)
         if inputs.posture is not None:
-            arrays["posture_reference"] = np.r_[inputs.posture, inputs.posture_rate]
+            arrays["posture_reference"] = np.concatenate((inputs.posture, inputs.posture_rate))
         if mode is not None:
             arrays["mode"] = np.asarray(mode, float)
         return input_faults(arrays, stale)

@@ -44,6 +44,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from canopies_drake.joint_order import COMMANDED_VELOCITIES, NUM_COMMANDED
@@ -113,14 +114,26 @@ class FaultEvent:
         }
 
 
+@numba.njit(cache=True)
 def measured_rates(q_previous: np.ndarray, q: np.ndarray, period: float) -> np.ndarray:
     """The mean commanded-coordinate rates (18) between two measurements (19): the base's
     displacement along its heading and its yaw rate, then every other joint's rate."""
     yaw = 0.5 * (q_previous[2] + q[2])
-    rates = np.empty(NUM_COMMANDED)
+    rates = np.empty(len(q) - 1)
     rates[0] = math.cos(yaw) * (q[0] - q_previous[0]) + math.sin(yaw) * (q[1] - q_previous[1])
-    rates[1:] = q[2:] - q_previous[2:]
+    for i in range(1, len(rates)):
+        rates[i] = q[i + 1] - q_previous[i + 1]
     return rates / period
+
+
+@numba.njit(cache=True)
+def _divergence(leak, commanded, measured, q_previous, q, previous_qdot, period, threshold, lag):
+    """The leaky integrals of the command held over the last tick and of the measured rates,
+    and each command's divergence over its threshold (:meth:`FaultMonitor.motion_faults`)."""
+    commanded = leak * commanded + period * previous_qdot
+    measured = leak * measured + period * measured_rates(q_previous, q, period)
+    excess = np.abs(commanded - measured) / (threshold + lag * np.abs(previous_qdot))
+    return commanded, measured, excess
 
 
 class FaultMonitor:
@@ -179,11 +192,16 @@ class FaultMonitor:
                 f"joint positions unchanged for {frozen} ticks while commanding motion"
             )
         # Leaky integrals of what was commanded over the last tick and what was measured.
-        dt = self.period
-        commanded = self._leak * state.commanded + dt * previous_qdot
-        measured = self._leak * state.measured + dt * measured_rates(state.q_previous, q, dt)
-        excess = np.abs(commanded - measured) / (
-            self._threshold + self.tracking_lag * np.abs(previous_qdot)
+        commanded, measured, excess = _divergence(
+            self._leak,
+            state.commanded,
+            state.measured,
+            state.q_previous,
+            q,
+            previous_qdot,
+            self.period,
+            self._threshold,
+            self.tracking_lag,
         )
         # Hysteresis: an active divergence clears below half its threshold.
         diverging = any(kind in ("overpowered", "blocked") for kind, _ in state.active)

@@ -208,6 +208,7 @@ class ToolSpeedLimit(Task):
         self.frames = frames or {s: f"{s}_tcp" for s in self.sides}
         self.guided = {s: False for s in self.sides}
         self._bounds: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        self._idle: Rows | None = None
 
     @property
     def active(self) -> bool:
@@ -238,7 +239,18 @@ class ToolSpeedLimit(Task):
         middle = float(np.linalg.norm(J_mid @ inputs.previous_qdot))
         return min(1.0, start / middle) if middle > 1e-9 else 1.0
 
+    def _idle_rows(self) -> Rows:
+        """The rows while nobody guides: every bound infinite, so the cascade skips the level
+        (``Level.unbounded``) and A is never read; a constant zero A, built once."""
+        if self._idle is None:
+            A = np.zeros((len(_DIRECTIONS) * len(self.sides), NUM_COMMANDED))
+            A.setflags(write=False)
+            self._idle = Rows(A, *self._bounds_for(tuple(False for _ in self.sides)))
+        return self._idle
+
     def rows(self, state, inputs):
+        if not self.active:
+            return self._idle_rows()
         k = len(_DIRECTIONS)
         A = np.empty((k * len(self.sides), NUM_COMMANDED))
         ratios = np.ones(len(self.sides))
