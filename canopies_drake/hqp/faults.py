@@ -129,11 +129,18 @@ def measured_rates(q_previous: np.ndarray, q: np.ndarray, period: float) -> np.n
 @numba.njit(cache=True)
 def _divergence(leak, commanded, measured, q_previous, q, previous_qdot, period, threshold, lag):
     """The leaky integrals of the command held over the last tick and of the measured rates,
-    and each command's divergence over its threshold (:meth:`FaultMonitor.motion_faults`)."""
+    each command's divergence over its threshold and the index of the largest (the first of
+    equals), the fastest command's speed, and whether ``q`` equals ``q_previous``
+    (:meth:`FaultMonitor.motion_faults`)."""
     commanded = leak * commanded + period * previous_qdot
     measured = leak * measured + period * measured_rates(q_previous, q, period)
     excess = np.abs(commanded - measured) / (threshold + lag * np.abs(previous_qdot))
-    return commanded, measured, excess
+    unchanged = True
+    for i in range(len(q)):
+        if q[i] != q_previous[i]:
+            unchanged = False
+            break
+    return commanded, measured, excess, np.argmax(excess), np.max(np.abs(previous_qdot)), unchanged
 
 
 class FaultMonitor:
@@ -181,18 +188,8 @@ class FaultMonitor:
         if state.q_previous is None:
             return faults, {"q_previous": q.copy(), "tools": tools}
         cfg = self.config
-        moving = bool(np.max(np.abs(previous_qdot)) > cfg.frozen_min_rate)
-        frozen = state.frozen_ticks
-        if np.array_equal(q, state.q_previous) and (moving or frozen >= cfg.frozen_ticks):
-            frozen += 1
-        else:
-            frozen = 0
-        if frozen >= cfg.frozen_ticks:
-            faults["frozen_measurements"] = (
-                f"joint positions unchanged for {frozen} ticks while commanding motion"
-            )
         # Leaky integrals of what was commanded over the last tick and what was measured.
-        commanded, measured, excess = _divergence(
+        commanded, measured, excess, worst, fastest, unchanged = _divergence(
             self._leak,
             state.commanded,
             state.measured,
@@ -203,11 +200,20 @@ class FaultMonitor:
             self._threshold,
             self.tracking_lag,
         )
+        moving = fastest > cfg.frozen_min_rate
+        frozen = state.frozen_ticks
+        if unchanged and (moving or frozen >= cfg.frozen_ticks):
+            frozen += 1
+        else:
+            frozen = 0
+        if frozen >= cfg.frozen_ticks:
+            faults["frozen_measurements"] = (
+                f"joint positions unchanged for {frozen} ticks while commanding motion"
+            )
         # Hysteresis: an active divergence clears below half its threshold.
         diverging = any(kind in ("overpowered", "blocked") for kind, _ in state.active)
-        diverged = np.flatnonzero(excess > (0.5 if diverging else 1.0))
-        if diverged.size and frozen < cfg.frozen_ticks:
-            j = int(diverged[np.argmax(excess[diverged])])
+        if excess[worst] > (0.5 if diverging else 1.0) and frozen < cfg.frozen_ticks:
+            j = worst
             beyond = abs(measured[j]) > abs(commanded[j]) or measured[j] * commanded[j] < 0
             kind = "overpowered" if beyond else "blocked"
             faults[kind] = (
