@@ -44,6 +44,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from canopies_drake.controller_config import FaultMonitorConfig
@@ -113,14 +114,33 @@ class FaultEvent:
         }
 
 
+@numba.njit(cache=True)
 def measured_rates(q_previous: np.ndarray, q: np.ndarray, period: float) -> np.ndarray:
     """The mean commanded-coordinate rates (18) between two measurements (19): the base's
     displacement along its heading and its yaw rate, then every other joint's rate."""
     yaw = 0.5 * (q_previous[2] + q[2])
-    rates = np.empty(NUM_COMMANDED)
+    rates = np.empty(len(q) - 1)
     rates[0] = math.cos(yaw) * (q[0] - q_previous[0]) + math.sin(yaw) * (q[1] - q_previous[1])
-    rates[1:] = q[2:] - q_previous[2:]
+    for i in range(1, len(rates)):
+        rates[i] = q[i + 1] - q_previous[i + 1]
     return rates / period
+
+
+@numba.njit(cache=True)
+def _divergence(leak, commanded, measured, q_previous, q, previous_qdot, period, threshold, lag):
+    """The leaky integrals of the command held over the last tick and of the measured rates,
+    each command's divergence over its threshold and the index of the largest (the first of
+    equals), the fastest command's speed, and whether ``q`` equals ``q_previous``
+    (:meth:`FaultMonitor.motion_faults`)."""
+    commanded = leak * commanded + period * previous_qdot
+    measured = leak * measured + period * measured_rates(q_previous, q, period)
+    excess = np.abs(commanded - measured) / (threshold + lag * np.abs(previous_qdot))
+    unchanged = True
+    for i in range(len(q)):
+        if q[i] != q_previous[i]:
+            unchanged = False
+            break
+    return commanded, measured, excess, np.argmax(excess), np.max(np.abs(previous_qdot)), unchanged
 
 
 class FaultMonitor:
@@ -168,9 +188,21 @@ class FaultMonitor:
         if state.q_previous is None:
             return faults, {"q_previous": q.copy(), "tools": tools}
         cfg = self.config
-        moving = bool(np.max(np.abs(previous_qdot)) > cfg.frozen_min_rate)
+        # Leaky integrals of what was commanded over the last tick and what was measured.
+        commanded, measured, excess, worst, fastest, unchanged = _divergence(
+            self._leak,
+            state.commanded,
+            state.measured,
+            state.q_previous,
+            q,
+            previous_qdot,
+            self.period,
+            self._threshold,
+            self.tracking_lag,
+        )
+        moving = fastest > cfg.frozen_min_rate
         frozen = state.frozen_ticks
-        if np.array_equal(q, state.q_previous) and (moving or frozen >= cfg.frozen_ticks):
+        if unchanged and (moving or frozen >= cfg.frozen_ticks):
             frozen += 1
         else:
             frozen = 0
@@ -178,18 +210,10 @@ class FaultMonitor:
             faults["frozen_measurements"] = (
                 f"joint positions unchanged for {frozen} ticks while commanding motion"
             )
-        # Leaky integrals of what was commanded over the last tick and what was measured.
-        dt = self.period
-        commanded = self._leak * state.commanded + dt * previous_qdot
-        measured = self._leak * state.measured + dt * measured_rates(state.q_previous, q, dt)
-        excess = np.abs(commanded - measured) / (
-            self._threshold + self.tracking_lag * np.abs(previous_qdot)
-        )
         # Hysteresis: an active divergence clears below half its threshold.
         diverging = any(kind in ("overpowered", "blocked") for kind, _ in state.active)
-        diverged = np.flatnonzero(excess > (0.5 if diverging else 1.0))
-        if diverged.size and frozen < cfg.frozen_ticks:
-            j = int(diverged[np.argmax(excess[diverged])])
+        if excess[worst] > (0.5 if diverging else 1.0) and frozen < cfg.frozen_ticks:
+            j = worst
             beyond = abs(measured[j]) > abs(commanded[j]) or measured[j] * commanded[j] < 0
             kind = "overpowered" if beyond else "blocked"
             faults[kind] = (
