@@ -14,8 +14,7 @@ fault).
 
 A number in a config is finite: after a dataclass's ``validate()`` (whose own message, with the
 field's range, comes first), NaN and ±inf are refused in its fields (a Drake struct's too),
-except in those it names
-in its class attribute ``INFINITE_OK`` (a joint without a limit). A
+except in those it names in its class attribute ``INFINITE_OK`` (a joint without a limit). A
 ``--set`` value is read with YAML 1.2's floats (``1e9``, ``1E-9``), as Drake's loader reads
 them; PyYAML's YAML 1.1 takes them for strings, and so does this module in a file, where such a
 number is refused with one line (the campaign spec's hint depends on it).

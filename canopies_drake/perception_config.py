@@ -93,7 +93,10 @@ def check_camera_config(name: str, camera: CameraConfig) -> None:
     (0, 10^5] px, one or both) whose fields of view lie in (1, 170) deg; ``center_x``,
     ``center_y`` unset (the image centre) or within the image [px]; finite 0 < clipping_near <=
     z_near < z_far <= clipping_far <= 1000 m (the depth image's range within the clipping
-    range); any ``renderer_name``. Every other field is pinned (:data:`PINNED`)."""
+    range); any ``renderer_name``. Every other field is pinned (:data:`PINNED`, with the
+    reasons): ``X_PB``, ``X_BC``, ``X_BD``, ``renderer_class``, ``background``, ``fps``,
+    ``capture_offset``, ``output_delay``, ``rgb`` (false), ``depth`` and ``label`` (true),
+    ``show_rgb``, ``do_compress``, ``lcm_bus``."""
     if camera.name != name:
         raise ValueError(f"{name}.name: expected {name!r} (the camera's key), got {camera.name!r}")
     for key in ("width", "height"):

@@ -59,13 +59,15 @@ class Scenario:
     ft_filter: FTFilterConfig = field(default_factory=FTFilterConfig)
     lab: LabConfig = field(default_factory=LabConfig)
     #: Drake's simulator settings, applied with ``ApplySimulatorConfig`` (:func:`check_simulator`
-    #: says which values are taken). The plant is discrete, so the integrator has no continuous
-    #: state to integrate and its settings change nothing; ``target_realtime_rate`` paces the
-    #: run (0: as fast as it goes; ``--meshcat`` sets 1).
+    #: says which values are taken). The plant is discrete and no diagram here has continuous
+    #: state, so the integrator's settings change nothing while the events come every 10 ms,
+    #: under ``max_step_size``; ``target_realtime_rate`` paces the run (0: as fast as it goes;
+    #: ``--meshcat`` sets 1).
     simulator: SimulatorConfig = field(default_factory=SimulatorConfig)
     #: Drake's LCM buses by name, as in hardware_sim; the hardware twin (controller and bridge)
     #: talks on :data:`TWIN_BUS` (``lcm_url`` "": LCM's default, ``udpm://239.255.76.67:7667``;
-    #: ``channel_suffix``: appended to every channel name, to keep robots apart).
+    #: ``channel_suffix``: appended to every channel name, to keep robots apart;
+    #: ``defer_initialization`` as DrakeLcm takes it).
     lcm_buses: dict[str, DrakeLcmParams] = field(
         default_factory=lambda: {TWIN_BUS: DrakeLcmParams()}
     )

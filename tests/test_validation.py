@@ -16,6 +16,7 @@ import typing
 
 import pytest
 
+from canopies_drake import perception_config
 from canopies_drake.config import (
     ConfigError,
     Tagged,
@@ -125,9 +126,9 @@ def leaves(node, parts=()):
         yield parts, node
 
 
-#: Drake struct fields that validation pins to one value (each refuses any other, which the walk
-#: checks), so their own numeric fields are not walked one by one.
-PINNED = {"X_PB", "X_BC", "X_BD", "background", "renderer_class"}
+#: The camera fields that validation pins to one value (each refuses any other, which the walk
+#: checks where it reaches them): the walk need not reach the numbers inside them one by one.
+PINNED = set(perception_config.PINNED)
 
 
 def numeric_fields(schema, prefix="") -> set[str]:
