@@ -2,6 +2,7 @@
 
     canopies-drake run SCENARIO [--out DIR] [--name NAME] [--set key.path=value ...]
                        [--meshcat] [--no-recording] [--no-progress]
+                       [--hardware [--lcm-url URL]]
     canopies-drake list
     canopies-drake report DIR          (a run folder or a campaign folder)
     canopies-drake diagram SCENARIO [--out FILE.dot] [--depth N] [--set key.path=value ...]
@@ -12,7 +13,11 @@ SCENARIO is a name under ``configs/scenarios/`` (``list`` shows them) or a path 
 YAML file. Every ``--set`` override is YAML (``--set station.time_step=0.001``). Bad input
 prints one line naming the file or option, the key and the expected form, and exits with
 status 2. A run stopped by Ctrl-C (status 130) or by an error during the simulation (status 1)
-still writes its run folder, marked ``interrupted`` in ``summary.json``.
+still writes its run folder, marked ``interrupted`` in ``summary.json``. ``--hardware`` runs the
+controller side against the robot over LCM (the scenario's bus ``lcm_buses.default``, its URL
+replaced by ``--lcm-url``) at real time, e.g. against ``python -m
+canopies_drake.station.lcm_bridge`` (the simulated robot); a harvest scenario only, with
+``perception: scripted``.
 
 ``campaign`` runs a campaign spec (a name under ``configs/campaigns/`` or a YAML path; see
 :mod:`canopies_drake.campaign`) into DIR: ``results.parquet``, one row per run. Running the same
@@ -58,6 +63,14 @@ def _parser() -> argparse.ArgumentParser:
         help="show the run live in Meshcat (paced at real time; prints the viewer's URL)",
     )
     run.add_argument("--no-recording", action="store_true", help="skip recording.html")
+    run.add_argument(
+        "--hardware",
+        action="store_true",
+        help="run against the robot over LCM at real time (the LCM bridge or the real one)",
+    )
+    run.add_argument(
+        "--lcm-url", default=None, help="with --hardware: the LCM URL (default: the scenario's)"
+    )
     run.add_argument(
         "--no-progress", action="store_true", help="no progress bar (none unless stderr is a tty)"
     )
@@ -248,10 +261,26 @@ def _check_run_name(name: str | None) -> None:
         ) from None
 
 
+def _set_lcm_url(scenario, url: str, hardware: bool) -> None:
+    """``--lcm-url``: the URL of the scenario's twin bus; ConfigError without ``--hardware`` or
+    for a URL that is not LCM's."""
+    from canopies_drake.scenarios import check_lcm_buses, twin_bus
+
+    if not hardware:
+        raise ConfigError("--lcm-url: only with --hardware (the simulation uses no LCM)")
+    twin_bus(scenario).lcm_url = url
+    try:
+        check_lcm_buses(scenario.lcm_buses)
+    except ValueError as e:
+        raise ConfigError(f"--lcm-url: {e}") from None
+
+
 def _run(args) -> int:
     try:
         _check_run_name(args.name)
         scenario = load_scenario(args.scenario, args.overrides)
+        if args.lcm_url is not None:
+            _set_lcm_url(scenario, args.lcm_url, args.hardware)
         from canopies_drake.runner import RunInterrupted, run  # Drake only when needed
     except ConfigError as e:
         return _error(e)
@@ -271,6 +300,7 @@ def _run(args) -> int:
             meshcat=meshcat,
             progress=bar,
             live=args.meshcat,
+            hardware=args.hardware,
         )
     except (ConfigError, RunFolderError) as e:
         return _error(e)
@@ -288,7 +318,7 @@ def _run(args) -> int:
         f"run folder: {folder}",
         f"  summary:   {folder / 'summary.json'}  (canopies-drake report {folder})",
     ]
-    if not args.no_recording:
+    if not (args.no_recording or args.hardware):  # on hardware there is no scene to record
         lines.append(f"  recording: {folder / 'recording.html'} (open in a browser)")
     _print("\n".join(lines))
     if args.meshcat and sys.stdin.isatty():

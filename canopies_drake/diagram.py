@@ -26,10 +26,10 @@ from canopies_drake.joint_order import COMMANDED_VELOCITIES, MEASURED_JOINTS, SI
 from canopies_drake.kinematics import RobotKinematics
 from canopies_drake.robot_config import RobotConfig
 from canopies_drake.robot_model import home_positions, robot_index_map, robot_model
-from canopies_drake.scenarios import Scenario, resolve, twin_bus
+from canopies_drake.scenarios import Scenario, resolve
 from canopies_drake.spatial import rotation_to_quaternion
-from canopies_drake.station.hardware import make_hardware_interface
-from canopies_drake.station.sim_station import Station, make_simulated_station
+from canopies_drake.station.hardware import make_station
+from canopies_drake.station.sim_station import Station
 from canopies_drake.systems.end_effectors import EndEffectorPoses
 from canopies_drake.systems.ft_filter import WristFTFilter
 from canopies_drake.systems.harvest_fsm import HarvestFSM, Speaker
@@ -240,19 +240,11 @@ def build_harvest_diagram(
                 "perception: on hardware the images come from the robot; use 'scripted' "
                 f"(got {scenario.perception!r})"
             )
-        station = None
-        interface_options.setdefault("bunch_status_size", 2 * len(bunches))
-        S = builder.AddNamedSystem(
-            "station",
-            make_hardware_interface(
-                twin_bus(scenario) if lcm is None else lcm,
-                publish_period=controller.period,
-                **interface_options,
-            ),
-        )
-    else:
-        station = make_simulated_station(scenario, robot)
-        S = builder.AddNamedSystem("station", station.diagram)
+        interface_options.setdefault("publish_period", controller.period)
+    station_diagram, station = make_station(
+        scenario, robot, hardware=hardware, lcm=lcm, **interface_options
+    )
+    S = builder.AddNamedSystem("station", station_diagram)
     home = home_positions(robot, scenario.initial_base_pose)
     q = S.GetOutputPort("joint_position_measured")
 
@@ -409,8 +401,8 @@ def build_lab_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Har
     hand-guided for the whole run."""
     robot, controller = resolve(scenario)
     builder = DiagramBuilder()
-    station = make_simulated_station(scenario, robot)
-    S = builder.AddNamedSystem("station", station.diagram)
+    station_diagram, station = make_station(scenario, robot)  # the lab's pushes need the plant
+    S = builder.AddNamedSystem("station", station_diagram)
     home = home_positions(robot, scenario.initial_base_pose)
     q = S.GetOutputPort("joint_position_measured")
     ee = builder.AddNamedSystem("end_effector_poses", EndEffectorPoses(robot))

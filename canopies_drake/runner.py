@@ -36,7 +36,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
 
 from canopies_drake.bunch_geometry import bunch_mass_properties
-from canopies_drake.config import CONFIGS_DIR, to_yaml
+from canopies_drake.config import CONFIGS_DIR, ConfigError, to_yaml
 from canopies_drake.joint_order import COMMANDED_VELOCITIES, HEAD_JOINTS, MEASURED_JOINTS, SIDES
 from canopies_drake.robot_model import home_positions
 from canopies_drake.run_folder import RunFolder
@@ -131,15 +131,44 @@ class Built:
     harvest: object = None
 
 
-def build_diagram(scenario: Scenario, meshcat: Meshcat | None = None) -> Built:
+#: Seconds a run on hardware waits at start for the robot's first state message.
+HARDWARE_WAIT_S = 5.0
+
+
+def check_hardware(scenario: Scenario, shown: bool) -> None:
+    """Raises ConfigError unless ``scenario`` can run on the robot: a harvest (the lab's pushes
+    and the hold's check need the simulated plant) with ``scripted`` perception (the images
+    are the robot's), and nothing ``shown`` in Meshcat (there is no simulated scene)."""
+    if scenario.experiment != "harvest":
+        raise ConfigError(
+            "--hardware: only a harvest scenario runs on the robot, got experiment "
+            f"{scenario.experiment!r}"
+        )
+    if scenario.perception != "scripted":
+        raise ConfigError(
+            "--hardware: perception: on the robot the images are its own; expected 'scripted' "
+            f"(--set perception=scripted), got {scenario.perception!r}"
+        )
+    if shown:
+        raise ConfigError("--meshcat: there is no simulated scene to show on hardware")
+
+
+def build_diagram(
+    scenario: Scenario, meshcat: Meshcat | None = None, *, hardware: bool = False
+) -> Built:
     """The diagram :func:`simulate` runs for ``scenario``, by its experiment: the harvest
     (:func:`canopies_drake.diagram.build_harvest_diagram`), a lab validation
     (:func:`canopies_drake.diagram.build_lab_diagram`) or the station holding still (hold).
-    ``canopies-drake diagram`` draws this one."""
+    ``canopies-drake diagram`` draws this one. With ``hardware`` the harvest's station is the
+    LCM interface to the robot on the scenario's bus ``lcm_buses.default`` (only a harvest
+    runs on hardware: the lab's pushes and the hold's check need the simulated plant)."""
+    if hardware:
+        check_hardware(scenario, meshcat is not None)
     if scenario.experiment == "harvest":
         from canopies_drake.diagram import build_harvest_diagram
 
-        h = build_harvest_diagram(scenario, meshcat)
+        options = {"wait_for_state_timeout": HARDWARE_WAIT_S} if hardware else {}
+        h = build_harvest_diagram(scenario, meshcat, hardware=hardware, **options)
         return Built(h.diagram, h.station, h.loggers, h.visualizer, h.systems["harvest_fsm"], h)
     if scenario.experiment == "lab":
         from canopies_drake.diagram import build_lab_diagram
@@ -190,8 +219,14 @@ def simulate(
     *,
     progress: Progress | None = None,
     live: bool = False,
+    hardware: bool = False,
 ) -> Run:
     """Simulates ``scenario``; returns its time series, events and summary.
+
+    With ``hardware`` the controller side runs against the robot over LCM
+    (:func:`build_diagram`), paced at real time, with no scene to record (``meshcat`` must be
+    None); the summary then has what the controller sees (events, CBF values, faults) and
+    ``bunches_in_box`` None: the robot does not see into its box.
 
     The simulator takes ``scenario.simulator`` (Drake's ``SimulatorConfig``). ``meshcat`` records
     the run (and shows it as it goes with ``live``, which also paces the simulation at real time,
@@ -199,7 +234,7 @@ def simulate(
     simulation ends it early and is returned in :attr:`Run.interruption`, with the summary of
     what was logged."""
     robot, _ = resolve(scenario)
-    built = build_diagram(scenario, meshcat)
+    built = build_diagram(scenario, meshcat, hardware=hardware)
     diagram, station, loggers, visualizer = (
         built.diagram,
         built.station,
@@ -209,7 +244,7 @@ def simulate(
     h, fsm = built.harvest, built.fsm
     simulator = Simulator(diagram)
     ApplySimulatorConfig(scenario.simulator, simulator)
-    if live:
+    if live or hardware:
         simulator.set_target_realtime_rate(1.0)
     context = simulator.get_mutable_context()
     if visualizer is not None:
@@ -225,6 +260,8 @@ def simulate(
     try:
         with frozen_heap():
             simulator.Initialize()
+            if hardware:  # the wait for the robot's first state is not run time to catch up
+                simulator.ResetStatistics()
             while context.get_time() < scenario.duration - 1e-9:
                 simulator.AdvanceTo(min(scenario.duration, context.get_time() + CHUNK))
                 if progress is not None:
@@ -257,6 +294,7 @@ def simulate(
         "simulated_time_s": t_end,
         "wall_time_s": wall,
         "real_time_factor": t_end / wall if wall > 0 else None,
+        "hardware": hardware,
         "interrupted": None,
     }
     try:
@@ -429,26 +467,46 @@ def help_sequence_ok(kinds: list[str]) -> bool:
     return bool(requests) and all(guided_to_its_end(i) for i in requests)
 
 
-def _harvest_summary(scenario, robot, station, context, arrays, events, h) -> dict:
-    figures = _safety_figures(robot, context, arrays, h)
+def harvest_verdict(in_box: list[bool] | None, events: list[dict], safety: bool) -> dict:
+    """A harvest's verdict from which bunches lie in the box (None on hardware, where the
+    controller does not see into it: then ``bunches_released`` counts the FSM's releases
+    instead), the FSM's events and whether safety held. It passes when safety held, the FSM
+    finished, every bunch is in the box (where that is known) and, after a help request, the
+    help sequence was followed."""
     kinds = [e["kind"] for e in events]
-    in_box = [bunch_in_box(station, context, i) for i in range(len(station.bunches))]
-    verdict = {
-        "bunches_in_box": int(sum(in_box)),
-        "all_bunches_in_box": bool(all(in_box)) if in_box else False,
-        "safety_respected": figures.pop("safety_respected"),
-        "finished": bool(events and events[-1]["phase"] == "done"),
-    }
+    if in_box is None:
+        verdict = {"bunches_in_box": None, "all_bunches_in_box": None}
+        verdict["bunches_released"] = kinds.count("release")
+    else:
+        verdict = {
+            "bunches_in_box": int(sum(in_box)),
+            "all_bunches_in_box": bool(all(in_box)) if in_box else False,
+        }
+    verdict["safety_respected"] = safety
+    verdict["finished"] = bool(events and events[-1]["phase"] == "done")
     if "help_request" in kinds:
         verdict["help_then_guided_then_autonomous"] = help_sequence_ok(kinds)
-    verdict["pass"] = all(v for k, v in verdict.items() if k != "bunches_in_box")
+    counted = ("bunches_in_box", "bunches_released")
+    verdict["pass"] = all(v for k, v in verdict.items() if k not in counted and v is not None)
+    return verdict
+
+
+def _harvest_summary(scenario, robot, station, context, arrays, events, h) -> dict:
+    figures = _safety_figures(robot, context, arrays, h)
+    if station is None:  # on hardware: the controller does not see into the box
+        names = [b.name for b in scenario.vineyard.layout()]
+        in_box = None
+    else:
+        names = [b.config.name for b in station.bunches]
+        in_box = [bunch_in_box(station, context, i) for i in range(len(station.bunches))]
+    verdict = harvest_verdict(in_box, events, figures.pop("safety_respected"))
     times = {}
     for e in events:
         times.setdefault(f"{e['kind']}:{e['phase']}", e["time"])
     guided = [e for e in events if e["kind"] == "guided_end"]
     return {
         "verdict": verdict,
-        "bunches": {b.config.name: in_box[i] for i, b in enumerate(station.bunches)},
+        "bunches": dict(zip(names, in_box or [None] * len(names), strict=True)),
         **figures,
         "event_times_s": times,
         "no_contact_before_return_s": guided[0].get("no_contact_s") if guided else None,
@@ -560,8 +618,10 @@ def run(
     meshcat: Meshcat | None = None,
     progress: Progress | None = None,
     live: bool = False,
+    hardware: bool = False,
 ) -> Path:
     """Runs ``scenario`` and writes its run folder under ``out_dir``; returns the folder.
+    With ``hardware`` it runs against the robot over LCM (:func:`simulate`), with no recording.
 
     The run folder is created before the simulation starts, so a bad ``out_dir`` fails at once
     and nothing half-written is left behind if the run fails before the simulation. A run that
@@ -570,11 +630,18 @@ def run(
     goes, at real time; ``progress`` is called after every simulated chunk.
     """
     resolve(scenario)  # a bad robot or controller file fails before any folder exists
+    if hardware:
+        check_hardware(scenario, live)
     with RunFolder.create(out_dir, name) as folder:
+        record = record and not hardware  # no simulated scene to record
         if (record or live) and meshcat is None:
             meshcat = Meshcat()
         result = simulate(
-            scenario, meshcat if record or live else None, progress=progress, live=live
+            scenario,
+            meshcat if record or live else None,
+            progress=progress,
+            live=live,
+            hardware=hardware,
         )
         folder.write_npz("timeseries.npz", **result.arrays)
         for event in result.events:

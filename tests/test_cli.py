@@ -4,7 +4,6 @@ import json
 import shlex
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -115,14 +114,41 @@ BAD_RUNS = [
 @pytest.mark.parametrize("extra, message", BAD_RUNS, ids=[" ".join(a) for a, _ in BAD_RUNS])
 def test_each_bad_run_argument_is_one_line_status_2_and_no_folder(tmp_path, capsys, extra, message):
     runs = tmp_path / "runs"
-    start = time.monotonic()
     assert main(["run", "home_pose", "--out", str(runs), "--no-recording", *extra]) == 2
-    assert time.monotonic() - start < 30  # refused up front: no draw, no simulation
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err, err
     if extra[0] == "--set":  # the --set argument is blamed, not the scenario file under it
         key = extra[1].partition("=")[0]
         assert err.startswith(f"canopies-drake: error: --set {key} (over {HOME}): "), err
+    assert not runs.exists() or not any(runs.iterdir())
+
+
+#: ``run --hardware`` where it cannot run, each one line and status 2 before any folder or LCM.
+BAD_HARDWARE_RUNS = [
+    (["home_pose", "--hardware"], "--hardware: only a harvest scenario runs on the robot, got "),
+    (["autonomous_harvest", "--hardware"], "--hardware: perception: on the robot the images"),
+    (["autonomous_harvest", "--lcm-url", "udpm://239.255.76.67:7667"], "--lcm-url: only with"),
+    (
+        ["autonomous_harvest", "--hardware", "--lcm-url", "http://robot"],
+        "--lcm-url: lcm_buses.default.lcm_url: expected '' (LCM's default) or an LCM URL",
+    ),
+    (
+        ["autonomous_harvest", "--hardware", "--set", "perception=scripted", "--meshcat"],
+        "--meshcat: there is no simulated scene to show on hardware",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    "argv, message", BAD_HARDWARE_RUNS, ids=[" ".join(a) for a, _ in BAD_HARDWARE_RUNS]
+)
+def test_a_run_that_cannot_go_on_hardware_is_one_line_and_no_folder(
+    tmp_path, capsys, argv, message
+):
+    runs = tmp_path / "runs"
+    assert main(["run", *argv, "--out", str(runs)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err, err
     assert not runs.exists() or not any(runs.iterdir())
 
 

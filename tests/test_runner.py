@@ -8,7 +8,7 @@ import pytest
 
 from canopies_drake.joint_order import COMMANDED_VELOCITIES, MEASURED_JOINTS
 from canopies_drake.robot_config import load_robot_config
-from canopies_drake.runner import frozen_heap, help_sequence_ok, motion_figures
+from canopies_drake.runner import frozen_heap, harvest_verdict, help_sequence_ok, motion_figures
 
 
 def test_help_is_followed_by_the_guided_phase_before_the_cut():
@@ -118,3 +118,34 @@ def test_motion_figures_name_the_fastest_joint_by_its_own_limit():
     figures = motion_figures(load_robot_config(), arrays)
     assert figures["largest_velocity_ratio"] == pytest.approx(2.1 / 1.95)
     assert figures["largest_velocity_joint"] == "right_arm_7"
+
+
+def _events(*kinds, last_phase="done"):
+    events = [{"kind": k, "phase": "carry", "time": float(i)} for i, k in enumerate(kinds)]
+    return events + [{"kind": "transition", "phase": last_phase, "time": 99.0}]
+
+
+def test_a_simulated_harvest_passes_only_with_every_bunch_in_the_box():
+    events = _events("grasp", "cut", "release", "grasp", "cut", "release")
+    verdict = harvest_verdict([True, True], events, safety=True)
+    assert verdict == {
+        "bunches_in_box": 2,
+        "all_bunches_in_box": True,
+        "safety_respected": True,
+        "finished": True,
+        "pass": True,
+    }
+    assert not harvest_verdict([True, False], events, safety=True)["pass"]
+    assert not harvest_verdict([True, True], events, safety=False)["pass"]
+    assert not harvest_verdict([True], _events("release", last_phase="carry"), True)["pass"]
+
+
+def test_on_hardware_the_box_is_unknown_and_the_releases_are_counted():
+    """The controller side does not see into the box: the verdict counts the releases and
+    leaves the box out of ``pass``, which still needs safety and a finished FSM."""
+    events = _events("grasp", "cut", "release", "grasp", "release")
+    verdict = harvest_verdict(None, events, safety=True)
+    assert verdict["bunches_in_box"] is None and verdict["all_bunches_in_box"] is None
+    assert verdict["bunches_released"] == 2 and verdict["pass"] is True
+    assert not harvest_verdict(None, events, safety=False)["pass"]
+    assert not harvest_verdict(None, _events("release", last_phase="carry"), True)["pass"]

@@ -549,21 +549,27 @@ def make_station(
     hardware: bool = False,
     lcm: LcmBus | None = None,
     **interface_options,
-) -> Diagram:
-    """The one place that decides simulation or hardware: the simulated station's diagram, or
-    the LCM interface to the robot with the same ports (``bunch_status`` sized from the
-    scenario's bunches, ``robot_state`` from the robot model) on ``lcm``, by default the
-    scenario's bus :data:`TWIN_BUS`. ``interface_options`` go to
-    :func:`make_hardware_interface`. Callers that need the plant's handles use
-    :func:`canopies_drake.station.sim_station.make_simulated_station` directly.
+):
+    """The one place that decides simulation or hardware. Returns (diagram, station): the
+    simulated station's diagram and its :class:`~canopies_drake.station.sim_station.Station`
+    (the plant's handles), or with ``hardware`` the LCM interface to the robot with the same
+    ports (``bunch_status`` sized from the scenario's bunches, ``robot_state`` from the robot
+    model) on ``lcm``, by default the scenario's bus :data:`TWIN_BUS`, and None.
+    ``interface_options`` go to :func:`make_hardware_interface` (hardware only).
     """
     from canopies_drake.station.sim_station import make_simulated_station
 
     if not hardware:
-        return make_simulated_station(scenario, robot).diagram
+        if interface_options or lcm is not None:
+            raise TypeError("make_station: LCM and interface options are for hardware=True")
+        station = make_simulated_station(scenario, robot)
+        return station.diagram, station
     model = robot_model(robot)
     interface_options.setdefault("bunch_status_size", 2 * len(scenario.vineyard.layout()))
     interface_options.setdefault(
         "robot_state_size", model.plant.num_multibody_states(model.instance)
     )
-    return make_hardware_interface(twin_bus(scenario) if lcm is None else lcm, **interface_options)
+    interface = make_hardware_interface(
+        twin_bus(scenario) if lcm is None else lcm, **interface_options
+    )
+    return interface, None

@@ -2,9 +2,12 @@
 faithfully, drives the simulated robot from another process, and stops it when the link dies.
 
 Everything that compares trajectories runs in one process on a ``memq://`` LCM, in simulated
-time, so no load on the machine can change its result; the one test over UDP between two
-processes at real-time rate checks only what holds at any speed. The real-time figures (lag,
+time, so no load on the machine can change its result; the two tests over UDP between two
+processes at real-time rate (the interface alone, and ``canopies-drake run --hardware``) check
+only what holds at any speed. The real-time figures (lag,
 jitter, the watchdog's trip time) are ``bench/lcm_twin.py``'s."""
+
+import json
 
 import numpy as np
 import pytest
@@ -129,8 +132,9 @@ def test_interface_ports_match_the_simulated_station():
     """Every vector port of the simulated station, by name and size, and only watchdog_tripped
     on top; robot_state is there only when asked for."""
     robot = load_robot_config()
-    sim = make_station(scenario(), robot)
-    hardware = make_station(scenario(), robot, hardware=True, lcm=DrakeLcm("memq://"))
+    sim, station = make_station(scenario(), robot)
+    hardware, none = make_station(scenario(), robot, hardware=True, lcm=DrakeLcm("memq://"))
+    assert station.diagram is sim and none is None
     sim_ports = vector_ports(sim)
     assert ("output", "robot_state") in sim_ports and ("output", "bunch_status") in sim_ports
     assert vector_ports(hardware) == {**sim_ports, ("output", "watchdog_tripped"): 1}
@@ -344,3 +348,31 @@ def test_two_processes_over_udp_drive_the_robot_and_a_dead_link_stops_it():
     commands = [(m.timestamp * 1e-6, np.array(m.val)) for _, m in messages]
     assert any(t > trip for t, _ in commands)
     assert all(not v.any() for t, v in commands if t > trip + PERIOD)
+
+
+def test_run_hardware_drives_the_bridge_and_writes_a_run_folder(tmp_path, capsys):
+    """``canopies-drake run SCENARIO --hardware`` against the bridge in a subprocess: the
+    controller side's run folder, marked hardware, with the robot's state logged, and
+    ``bunches_in_box`` unknown (the controller does not see into the box). Real time over UDP:
+    what the robot did depends on the machine's load, so only that the link worked is
+    asserted."""
+    from canopies_drake.cli import main
+
+    overrides = ["perception=scripted"]
+    with BridgeProcess("autonomous_harvest", overrides) as bridge:
+        lcm = DrakeLcm(bridge.params)
+        bridge.wait_until_steady(lcm, Channels().joint_state)
+        args = ["run", "autonomous_harvest", "--hardware", "--lcm-url", bridge.params.lcm_url]
+        args += ["--set", f"lcm_buses.default.channel_suffix={bridge.params.channel_suffix}"]
+        args += [a for o in [*overrides, "duration=1.5"] for a in ("--set", o)]
+        rc = main([*args, "--out", str(tmp_path), "--name", "hw", "--no-progress"])
+    assert rc == 0, capsys.readouterr().err
+    folder = tmp_path / "hw"
+    assert not (folder / "recording.html").exists()  # no simulated scene to record
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["hardware"] is True and summary["interrupted"] is None
+    assert summary["verdict"]["bunches_in_box"] is None and "bunches_released" in summary["verdict"]
+    assert summary["bunches"] == {"bunch_a": None}
+    q = np.load(folder / "timeseries.npz")["joint_position_measured"]
+    assert len(q) > 100 and np.abs(q).max() > 0.1  # the robot's pose, not the zeros of no link
+    assert "recording:" not in capsys.readouterr().out

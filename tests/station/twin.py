@@ -72,7 +72,7 @@ class Recorder:
 def reference_trajectory(duration, omega=OMEGA, settle=0.5, step=0.002):
     """The command applied straight to the simulated station, after the robot has settled at
     home as a long-running bridge has: joint positions every ``step`` from the onset."""
-    diagram = make_station(scenario(), load_robot_config())
+    diagram, _ = make_station(scenario(), load_robot_config())
     context = diagram.CreateDefaultContext()
     ports = {
         n: diagram.GetInputPort(n).FixValue(context, np.zeros(k)) for n, k in INPUT_SIZES.items()
@@ -120,9 +120,12 @@ def controller_sources(builder, interface):
 
 class BridgeProcess:
     """``python -m canopies_drake.station.lcm_bridge`` on a fresh multicast port and channel
-    suffix (``params``, Drake's DrakeLcmParams of its bus), always killed on exit."""
+    suffix (``params``, Drake's DrakeLcmParams of its bus), always killed on exit; the robot
+    of ``scenario`` with the ``overrides`` (noise-free wrist sensors on top)."""
 
-    def __init__(self):
+    def __init__(self, scenario: str = "home_pose", overrides=()):
+        self.scenario = scenario
+        self.overrides = [a for o in overrides for a in ("--set", o)]
         rng = random.Random(os.urandom(8))
         self.params = DrakeLcmParams(
             lcm_url=f"udpm://239.255.76.67:{rng.randint(20000, 60000)}?ttl=0",
@@ -138,7 +141,8 @@ class BridgeProcess:
                 "-m",
                 "canopies_drake.station.lcm_bridge",
                 "--scenario",
-                "home_pose",
+                self.scenario,
+                *self.overrides,
                 "--set",
                 "station.wrist_ft.force_noise_std=0",
                 "--set",
