@@ -766,10 +766,17 @@ def main():
         f"cascade {ratios['cascade_over_bare_daqp']:.2f}, / daqp hierarchical "
         f"{ratios['cascade_over_daqp_hierarchical']:.2f}"
     )
+    # controller.rate_hz = 1000: the tick and its wrapper's share of the 1 ms period.
+    khz_p99 = figures["project"]["p99_us"] + wrapper_over["p99_us"]
+    print(
+        f"at 1 kHz (controller.rate_hz=1000): tick p99 + wrapper and step p99 = {khz_p99:.0f} us"
+        f" of the 1000 us period ({khz_p99 / 10:.0f} %)"
+    )
     print(
         json.dumps(
             {
                 "clock": "thread CPU time (time.thread_time_ns), every figure",
+                "khz_p99_share_of_period": round(khz_p99 / 1000.0, 3),
                 "ticks": n,
                 "load_average": [round(x, 2) for x in os.getloadavg()],
                 "rows": rows,

@@ -9,6 +9,7 @@ file and key); ``--set`` overrides (``station.time_step=0.001``) apply on top, a
 hardware_sim.
 """
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +29,24 @@ from canopies_drake.robot_config import RobotConfig, load_robot_config
 from canopies_drake.station_config import StationConfig, VineyardConfig
 from canopies_drake.validation import MAX_DISTANCE, MAX_TIME, require, require_in, require_vector
 
+#: The fastest control rate a scenario may ask for [Hz]: ten times the paper's 100 Hz.
+MAX_CONTROL_RATE = 1000.0
+
+
+@dataclass
+class ControllerOptions:
+    """What a scenario changes of its controller file. ``rate_hz`` [Hz]: the control rate, the
+    same HQP ticking every 1 / rate_hz s (0: the file's ``period``, Table 2's 100 Hz); the
+    plant must step at least as often (``station.time_step <= 1 / rate_hz``), e.g.
+    ``--set controller.rate_hz=1000 --set station.time_step=0.001``."""
+
+    rate_hz: float = 0.0
+
+    def validate(self) -> None:
+        require_in(
+            "rate_hz", self.rate_hz, 0.0, MAX_CONTROL_RATE, "Hz (0: the controller file's period)"
+        )
+
 
 @dataclass
 class Scenario:
@@ -38,6 +57,7 @@ class Scenario:
     experiment: str = "hold"
     robot_config: str = "robot.yaml"
     controller_config: str = "controller.yaml"
+    controller: ControllerOptions = field(default_factory=ControllerOptions)
     duration: float = 2.0
     initial_base_pose: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     station: StationConfig = field(default_factory=StationConfig)
@@ -76,6 +96,12 @@ class Scenario:
         check_simulator(self.simulator)
         check_lcm_buses(self.lcm_buses)
         step = self.station.time_step
+        rate = self.controller.rate_hz
+        if rate > 0 and step > (1.0 / rate) * (1 + 1e-9):
+            raise ValueError(
+                f"station.time_step: expected <= 1 / controller.rate_hz = {1.0 / rate:g} s (the "
+                f"plant steps at least as often as the controller ticks), got {step}"
+            )
         require(
             "duration",
             self.duration,
@@ -187,8 +213,9 @@ def load_scenario(name: str, overrides: list[str] = ()) -> Scenario:
 
 
 def resolve(scenario: Scenario) -> tuple[RobotConfig, ControllerConfig]:
-    """Loads the robot and controller files a scenario names (relative to ``configs/``)."""
-    return (
-        load_robot_config(CONFIGS_DIR / scenario.robot_config),
-        load_controller_config(CONFIGS_DIR / scenario.controller_config),
-    )
+    """Loads the robot and controller files a scenario names (relative to ``configs/``), the
+    controller at the scenario's ``controller.rate_hz`` when it sets one."""
+    controller = load_controller_config(CONFIGS_DIR / scenario.controller_config)
+    if scenario.controller.rate_hz > 0:
+        controller = dataclasses.replace(controller, period=1.0 / scenario.controller.rate_hz)
+    return load_robot_config(CONFIGS_DIR / scenario.robot_config), controller

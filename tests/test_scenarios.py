@@ -344,3 +344,27 @@ def test_the_runner_applies_the_scenarios_simulator_config_and_live_paces_it(liv
     config = ExtractSimulatorConfig(simulator)
     assert config.publish_every_time_step
     assert config.target_realtime_rate == (1.0 if live else 50.0)
+
+
+KHZ = ["controller.rate_hz=1000", "station.time_step=0.001"]
+
+
+def test_controller_rate_hz_ticks_the_same_hqp_at_that_rate():
+    """controller.rate_hz replaces the controller file's period and nothing else; the plant
+    must step at least as often."""
+    base, fast = load_scenario("autonomous_harvest"), load_scenario("autonomous_harvest", KHZ)
+    (_, slow_controller), (_, fast_controller) = resolve(base), resolve(fast)
+    assert slow_controller.period == 0.01 and fast_controller.period == 0.001
+    assert dataclasses.replace(fast_controller, period=0.01) == slow_controller
+    # The controller, the FSM and the trajectory generator tick as unrestricted updates: ten
+    # times as many update times over the same 50 ms.
+    updates = []
+    for scenario in (base, fast):
+        simulator = Simulator(diagram.build_harvest_diagram(scenario).diagram)
+        simulator.Initialize()
+        simulator.AdvanceTo(0.0505)
+        updates.append(simulator.get_num_unrestricted_updates())
+    # The initialization's, then t = 0, 0.01, ..., 0.05 and t = 0, 0.001, ..., 0.05.
+    assert updates == [1 + 6, 1 + 51], updates
+    with pytest.raises(ConfigError, match=r"station.time_step: expected <= 1 / controller.rate_"):
+        load_scenario("autonomous_harvest", KHZ[:1])

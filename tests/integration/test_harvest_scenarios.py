@@ -98,3 +98,15 @@ def test_a_random_row_is_harvested_bunch_by_bunch(seed):
     assert sum(e["kind"] == "release" for e in run.events) == 3
     base = run.arrays["joint_position_measured"][:, :3]  # parked (harvest.held): x, y, yaw
     assert np.ptp(base, axis=0).max() < 1e-3, np.ptp(base, axis=0)
+
+
+@pytest.mark.slow
+def test_the_autonomous_harvest_at_1_khz_puts_the_bunch_in_the_box_safely():
+    """The same HQP at ten times the paper's rate (controller.rate_hz, the plant stepping at
+    1 ms too): the harvest passes, the measured joint speeds within 1.05x their limits."""
+    run = simulate(
+        load_scenario("autonomous_harvest", ["controller.rate_hz=1000", "station.time_step=0.001"])
+    )
+    verdict = run.summary["verdict"]
+    assert verdict["pass"] and verdict["bunches_in_box"] == 1, verdict
+    assert run.summary["largest_velocity_ratio"] <= 1.05
