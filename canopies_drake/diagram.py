@@ -39,7 +39,7 @@ from canopies_drake.systems.markers import RecordingMarkers
 from canopies_drake.systems.perception import ScriptedPerception, add_perception, aim_head_camera
 from canopies_drake.systems.trajectory_generator import TrajectoryGenerator
 
-#: Sample period of the loggers [s].
+#: Sample period of every logged signal [s] (the run folder's time series, every figure's step).
 LOG_PERIOD = 0.01
 
 

@@ -43,6 +43,7 @@ LAYERS = {
     "station_rig": 3,
     # 4: runs, their folders, analysis, campaigns.
     "runner": 4,
+    "run_summary": 4,
     "run_folder": 4,
     "analysis": 4,
     "campaign": 4,

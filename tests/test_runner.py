@@ -8,7 +8,8 @@ import pytest
 
 from canopies_drake.joint_order import COMMANDED_VELOCITIES, MEASURED_JOINTS
 from canopies_drake.robot_config import load_robot_config
-from canopies_drake.runner import frozen_heap, harvest_verdict, help_sequence_ok, motion_figures
+from canopies_drake.run_summary import harvest_verdict, help_sequence_ok, motion_figures
+from canopies_drake.runner import frozen_heap
 
 
 def test_help_is_followed_by_the_guided_phase_before_the_cut():
@@ -47,7 +48,7 @@ def test_the_heap_is_frozen_only_while_simulating():
 
 
 def test_fault_figures_count_onsets_and_the_time_stopped():
-    from canopies_drake.runner import fault_figures
+    from canopies_drake.run_summary import fault_figures
 
     events = [
         {"time": 1.0, "kind": "fault", "fault": "overpowered"},
@@ -84,7 +85,7 @@ def test_a_bunch_counts_in_the_box_by_its_centre_of_mass(where, upside_down, ins
     from pydrake.math import RigidTransform, RollPitchYaw
 
     from canopies_drake.robot_config import load_robot_config
-    from canopies_drake.runner import bunch_in_box
+    from canopies_drake.run_summary import bunch_in_box
     from canopies_drake.scenarios import load_scenario
     from canopies_drake.station.sim_station import make_simulated_station
     from canopies_drake.station_config import BunchConfig

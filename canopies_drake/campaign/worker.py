@@ -113,7 +113,7 @@ def bunch_columns(layout, events: list[dict], harvest: bool) -> dict:
 
 
 def motion_columns(summary: dict) -> dict:
-    """The motion columns from a summary's :func:`canopies_drake.runner.motion_figures` (top
+    """The motion columns from a summary's :func:`canopies_drake.run_summary.motion_figures` (top
     level keys; absent, e.g. in a ``hold`` run or one stopped before its figures: nulls):
     the largest measured joint speed over its limit (dimensionless) and that joint's name, the
     chatter of the most reversing command [reversals/s] and its name."""

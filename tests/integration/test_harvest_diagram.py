@@ -5,7 +5,7 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from canopies_drake.diagram import build_harvest_diagram
-from canopies_drake.runner import bunch_in_box
+from canopies_drake.run_summary import bunch_in_box
 from canopies_drake.scenarios import load_scenario
 from canopies_drake.systems.harvest_fsm import Phase
 

@@ -6,7 +6,8 @@ is recomputed from Drake's frame poses (canopies_drake.safety_audit), not from t
 import numpy as np
 import pytest
 
-from canopies_drake.runner import CBF_TOLERANCE, simulate
+from canopies_drake.run_summary import CBF_TOLERANCE
+from canopies_drake.runner import simulate
 from canopies_drake.safety_audit import SafetyAudit
 from canopies_drake.scenarios import load_scenario, resolve
 from canopies_drake.systems.human_operator import Push
