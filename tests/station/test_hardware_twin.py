@@ -135,6 +135,8 @@ def test_interface_ports_match_the_simulated_station():
     sim, station = make_station(scenario(), robot)
     hardware, none = make_station(scenario(), robot, hardware=True, lcm=DrakeLcm("memq://"))
     assert station.diagram is sim and none is None
+    with pytest.raises(TypeError, match="for hardware=True"):  # LCM options need hardware
+        make_station(scenario(), robot, watchdog_timeout=0.2)
     sim_ports = vector_ports(sim)
     assert ("output", "robot_state") in sim_ports and ("output", "bunch_status") in sim_ports
     assert vector_ports(hardware) == {**sim_ports, ("output", "watchdog_tripped"): 1}
