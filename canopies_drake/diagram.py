@@ -215,6 +215,16 @@ def _add_logging(builder, scenario, S, ctrl, ee, trajectory, filters, operator, 
     return loggers, visualizer
 
 
+def check_hardware_perception(scenario: Scenario) -> None:
+    """Raises ValueError unless ``scenario``'s perception can run on the robot: ``scripted``
+    (the images are the robot's own; the partners' detector would replace it)."""
+    if scenario.perception != "scripted":
+        raise ValueError(
+            "perception: on the robot the images are its own; expected 'scripted' "
+            f"(--set perception=scripted), got {scenario.perception!r}"
+        )
+
+
 def build_harvest_diagram(
     scenario: Scenario,
     meshcat: Meshcat | None = None,
@@ -235,11 +245,7 @@ def build_harvest_diagram(
     model = robot_model(robot)  # the robot alone: payload, head aim
     robot_plant, robot_instance = model.plant, model.instance
     if hardware:
-        if scenario.perception != "scripted":
-            raise ValueError(
-                "perception: on hardware the images come from the robot; use 'scripted' "
-                f"(got {scenario.perception!r})"
-            )
+        check_hardware_perception(scenario)
         interface_options.setdefault("publish_period", controller.period)
     station_diagram, station = make_station(
         scenario, robot, hardware=hardware, lcm=lcm, **interface_options

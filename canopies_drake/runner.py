@@ -35,12 +35,13 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
 
 from canopies_drake.config import CONFIGS_DIR, ConfigError, to_yaml
-from canopies_drake.diagram import LOG_PERIOD
+from canopies_drake.diagram import LOG_PERIOD, check_hardware_perception
 from canopies_drake.joint_order import COMMANDED_VELOCITIES, HEAD_JOINTS, MEASURED_JOINTS, SIDES
 from canopies_drake.run_folder import RunFolder
 from canopies_drake.run_summary import fault_figures, run_figures
 from canopies_drake.scenarios import Scenario, resolve
-from canopies_drake.station.sim_station import Station, make_simulated_station
+from canopies_drake.station.hardware import make_station
+from canopies_drake.station.sim_station import Station
 
 #: Column names of the logged signals that have them.
 COLUMN_NAMES = {
@@ -87,8 +88,8 @@ class RunInterrupted(Exception):
 def _hold_diagram(scenario: Scenario, meshcat: Meshcat | None):
     robot, _ = resolve(scenario)
     builder = DiagramBuilder()
-    station = make_simulated_station(scenario, robot)
-    builder.AddNamedSystem("station", station.diagram)
+    station_diagram, station = make_station(scenario, robot)
+    builder.AddNamedSystem("station", station_diagram)
     sources = {
         "joint_velocity_command": np.zeros(len(COMMANDED_VELOCITIES)),
         "head_position_command": np.zeros(2),
@@ -97,16 +98,16 @@ def _hold_diagram(scenario: Scenario, meshcat: Meshcat | None):
     }
     for name, value in sources.items():
         source = builder.AddNamedSystem(f"{name}_source", ConstantVectorSource(value))
-        builder.Connect(source.get_output_port(), station.diagram.GetInputPort(name))
+        builder.Connect(source.get_output_port(), station_diagram.GetInputPort(name))
     loggers = {
-        name: LogVectorOutput(station.diagram.GetOutputPort(name), builder, LOG_PERIOD)
+        name: LogVectorOutput(station_diagram.GetOutputPort(name), builder, LOG_PERIOD)
         for name in (
             "joint_position_measured",
             "joint_velocity_measured",
             *(f"wrench_S_{s}" for s in SIDES),
         )
     }
-    visualizer = _visualizer(builder, station.diagram, scenario, meshcat)
+    visualizer = _visualizer(builder, station_diagram, scenario, meshcat)
     return Built(builder.Build(), station, loggers, visualizer)
 
 
@@ -137,11 +138,10 @@ def check_hardware(scenario: Scenario, shown: bool) -> None:
             "--hardware: only a harvest scenario runs on the robot, got experiment "
             f"{scenario.experiment!r}"
         )
-    if scenario.perception != "scripted":
-        raise ConfigError(
-            "--hardware: perception: on the robot the images are its own; expected 'scripted' "
-            f"(--set perception=scripted), got {scenario.perception!r}"
-        )
+    try:
+        check_hardware_perception(scenario)
+    except ValueError as e:
+        raise ConfigError(f"--hardware: {e}") from None
     if shown:
         raise ConfigError("--meshcat: there is no simulated scene to show on hardware")
 
