@@ -8,9 +8,12 @@ grasp and cut point on the stem, in P. Units: m and kg.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from canopies_drake.station_config import BunchConfig
+if TYPE_CHECKING:  # station_config draws rows with leaf_geometry, which uses this module
+    from canopies_drake.station_config import BunchConfig
 
 PEDUNCLE_LENGTH = 0.06  # m, from the cane to the top of the berries
 PEDUNCLE_RADIUS = 0.006  # m, the stem cylinder

@@ -27,6 +27,7 @@ LAYERS = {
     "robot_model": 0,
     "spatial": 0,
     "bunch_geometry": 0,
+    "leaf_geometry": 0,
     "safety_geometry": 0,
     # 1: the numeric core (numpy, Drake's plant for poses; no diagram).
     "kinematics": 1,

@@ -15,8 +15,10 @@ from canopies_drake.config import ConfigError, schema_fields
 from canopies_drake.controller_config import FTFilterConfig
 from canopies_drake.experiment_config import OperatorConfig
 from canopies_drake.kinematics import RobotKinematics
+from canopies_drake.leaf_geometry import shaded_peduncles
 from canopies_drake.perception_config import CAMERAS, PerceptionConfig
 from canopies_drake.scenarios import Scenario, load_scenario, resolve, scenario_path
+from canopies_drake.station_config import BunchConfig
 from canopies_drake.systems.ft_filter import WristFTFilter
 
 HARVEST = "semi_autonomous_harvest"  # rendered perception, one occluded bunch
@@ -286,9 +288,9 @@ def test_the_base_is_parked_while_harvesting_unless_the_scenario_frees_it():
         load_scenario(HARVEST, ["harvest.held=[base_w]"])
 
 
-def _old_pairwise_xs(vineyard):
-    """The random bunches' x as the row was drawn before the sorted-gap check: every pair's
-    gap, O(n²) per draw."""
+def _old_pairwise_row(vineyard):
+    """The random bunches (x, z, occluded) as the row was drawn before the sorted-gap check
+    and the leaf-shadow rule: every pair's gap, O(n²) per draw."""
     spec = vineyard.random_bunches
     rng = np.random.default_rng(spec.seed)
     listed = [b.peduncle_top[0] for b in vineyard.bunches]
@@ -298,17 +300,42 @@ def _old_pairwise_xs(vineyard):
         gaps = np.abs(every[:, None] - every[None, :])
         np.fill_diagonal(gaps, np.inf)
         if len(every) < 2 or gaps.min() >= spec.min_spacing:
-            return sorted(float(x) for x in xs)
+            row = []
+            for x in sorted(float(x) for x in xs):
+                z = vineyard.cane_height - float(rng.uniform(*spec.depth_range))
+                rng.uniform(*spec.mass_range)
+                row.append((x, z, bool(rng.uniform() < spec.occluded_probability)))
+            return row
     return None
 
 
-@pytest.mark.parametrize("seed", range(12))
-def test_random_rows_are_the_rows_the_pairwise_check_drew(seed):
-    vineyard = load_scenario(
-        "random_row_harvest", [f"vineyard.random_bunches.seed={seed}"]
-    ).vineyard
-    drawn = [b.peduncle_top[0] for b in vineyard.layout() if b.name.startswith("random_")]
-    assert drawn == _old_pairwise_xs(vineyard)
+def _shaded(row, vineyard) -> bool:
+    bunches = [
+        BunchConfig(f"b{i}", [x, vineyard.cane_y, z], occluded=occluded)
+        for i, (x, z, occluded) in enumerate(row)
+    ]
+    hiders = [b for b in bunches if b.occluded]
+    return bool(shaded_peduncles(bunches, hiders, vineyard.random_bunches.viewpoint))
+
+
+def test_random_rows_are_those_drawn_before_unless_a_leaf_hid_a_neighbour():
+    changed = []
+    for seed in range(12):
+        vineyard = load_scenario(
+            "random_row_harvest", [f"vineyard.random_bunches.seed={seed}"]
+        ).vineyard
+        drawn = [
+            (b.peduncle_top[0], b.peduncle_top[2], b.occluded)
+            for b in vineyard.layout()
+            if b.name.startswith("random_")
+        ]
+        old = _old_pairwise_row(vineyard)
+        assert not _shaded(drawn, vineyard)
+        if _shaded(old, vineyard):
+            changed.append(seed)
+        else:
+            assert drawn == old, seed
+    assert changed == [9]  # random_1's leaf hid random_2 (0.20 m beyond it) from the head
 
 
 def test_the_largest_random_row_draws_at_once_and_one_that_cannot_fit_fails_at_once():

@@ -6,8 +6,8 @@ and in the gripper by spring–damper attachments (:mod:`canopies_drake.station.
 by joints, so cutting and grasping only switch forces on and off.
 
 Leaves are visual-only thin boxes (leaves are soft; a rigid leaf would stop the arm), each its
-own body so perception's label images tell them apart; an occluded bunch gets a large leaf just
-on the robot's side (−y) of its peduncle.
+own body so perception's label images tell them apart; an occluded bunch gets the leaves of
+:func:`canopies_drake.leaf_geometry.leaf_boxes` on the robot's side (−y) of its peduncle.
 """
 
 from __future__ import annotations
@@ -26,19 +26,8 @@ from canopies_drake.bunch_geometry import (
     PEDUNCLE_MASS,
     PEDUNCLE_RADIUS,
 )
+from canopies_drake.leaf_geometry import leaf_boxes
 from canopies_drake.station_config import BunchConfig, VineyardConfig
-
-#: The leaf in front of an occluded peduncle: its size (m) and its centre's offset from P.
-OCCLUDING_LEAF_SIZE = (0.22, 0.01, 0.20)
-OCCLUDING_LEAF_OFFSET = (0.0, -0.07, -0.06)
-#: Beside it, two flaps from the leaf back past the peduncle (``hidden_from: all``): size, and
-#: the offset of the +x one (the other is its mirror in x).
-OCCLUDING_FLAP_SIZE = (0.01, 0.09, 0.11)
-OCCLUDING_FLAP_OFFSET = (0.045, -0.025, -0.015)
-#: The leaf of a peduncle hidden from the head only (``hidden_from: head``): 20 cm in front of
-#: it, from 10 cm below its top (the berries' top) to 5 mm below it.
-HEAD_LEAF_SIZE = (0.22, 0.01, 0.095)
-HEAD_LEAF_OFFSET = (0.0, -0.20, -0.0525)
 
 _GREEN = "0.2 0.55 0.15 1"
 _WOOD = "0.45 0.3 0.15 1"
@@ -161,23 +150,8 @@ def trellis_sdf(config: VineyardConfig) -> str:
                     False,
                 )
             )
-        if b.occluded and b.hidden_from == "head":
-            center = np.add(b.peduncle_top, HEAD_LEAF_OFFSET)
-            links.append(_box_link(f"leaf_{b.name}", HEAD_LEAF_SIZE, center, _GREEN, False))
-        elif b.occluded:
-            center = np.add(b.peduncle_top, OCCLUDING_LEAF_OFFSET)
-            links.append(_box_link(f"leaf_{b.name}", OCCLUDING_LEAF_SIZE, center, _GREEN, False))
-            for i, sign in enumerate((1.0, -1.0)):
-                offset = np.multiply(OCCLUDING_FLAP_OFFSET, (sign, 1.0, 1.0))
-                links.append(
-                    _box_link(
-                        f"leaf_{b.name}_flap_{i}",
-                        OCCLUDING_FLAP_SIZE,
-                        np.add(b.peduncle_top, offset),
-                        _GREEN,
-                        False,
-                    )
-                )
+        for suffix, center, size in leaf_boxes(b):
+            links.append(_box_link(f"leaf_{b.name}{suffix}", size, center, _GREEN, False))
     joints = "".join(
         f'<joint name="{link.split(chr(34))[1]}_weld" type="fixed"><parent>world</parent>'
         f"<child>{link.split(chr(34))[1]}</child></joint>"

@@ -8,10 +8,13 @@ import pytest
 from pydrake.multibody.plant import MultibodyPlant
 
 from canopies_drake.bunch_geometry import P_PG, bunch_mass_properties
+from canopies_drake.campaign.spec import load_campaign, run_overrides, run_parameters
 from canopies_drake.config import ConfigError
+from canopies_drake.leaf_geometry import OCCLUDING_LEAF_SIZE, shaded_peduncles
 from canopies_drake.robot_model import make_parser
 from canopies_drake.scenarios import load_scenario
-from canopies_drake.station.vineyard import OCCLUDING_LEAF_SIZE, add_vineyard
+from canopies_drake.station.vineyard import add_vineyard
+from canopies_drake.station_config import VineyardConfig
 
 
 @pytest.fixture(scope="module")
@@ -137,3 +140,49 @@ def test_a_bad_random_row_is_one_clear_error(override, message):
     with pytest.raises(ConfigError, match=re.escape(message)) as error:
         load_scenario("home_pose", [override])
     assert "home_pose.yaml" in str(error.value)
+
+
+def _field_row(run: int) -> VineyardConfig:
+    spec = load_campaign("field")
+    overrides = run_overrides(spec, load_scenario(spec.scenario), run_parameters(spec, run))
+    return load_scenario(spec.scenario, overrides).vineyard
+
+
+def _shaded(row: VineyardConfig) -> list:
+    bunches = row.layout()
+    hiders = [dataclasses.replace(b, hidden_from="all") for b in bunches if b.occluded]
+    return shaded_peduncles(bunches, hiders, row.random_bunches.viewpoint)
+
+
+@pytest.mark.parametrize("run", [91, 139, 181])
+def test_no_leaf_of_a_field_row_hides_a_neighbours_peduncle(run):
+    """Runs 91, 139 and 181 of the field campaign drew a bunch 0.18-0.19 m beside one hidden
+    from all, whose leaf also hid the neighbour from the head and the wrist camera: the robot
+    asked for help for a bunch its label said a camera could see. Those rows are drawn again."""
+    row = _field_row(run)
+    assert _shaded(row) == []
+    xs = [b.peduncle_top[0] for b in row.layout()]
+    assert min(np.diff(xs)) >= row.random_bunches.min_spacing
+
+
+def test_a_row_that_cannot_keep_its_leaves_off_its_neighbours_is_refused():
+    ok = load_scenario(
+        "random_row_harvest",
+        [
+            "vineyard.random_bunches.occluded_probability=1.0",
+            "vineyard.random_bunches.x_range=[0, 0.45]",
+        ],
+    ).vineyard
+    assert all(b.occluded for b in ok.layout()) and _shaded(ok) == []
+    with pytest.raises(ConfigError, match=r"random_bunches: cannot place 3 bunches .* viewpoint"):
+        load_scenario(
+            "random_row_harvest",
+            [
+                "vineyard.random_bunches.occluded_probability=1.0",
+                "vineyard.random_bunches.x_range=[0.3, 0.7]",
+            ],
+        )
+    with pytest.raises(
+        ConfigError, match=r"random_bunches.viewpoint\[1\]: expected a number in .* m, got nan"
+    ):
+        load_scenario("random_row_harvest", ["vineyard.random_bunches.viewpoint=[0, .nan, 1]"])

@@ -26,6 +26,7 @@ from canopies_drake.bunch_geometry import BERRY_RADII, P_PG, PEDUNCLE_LENGTH
 from canopies_drake.experiment_config import HarvestConfig
 from canopies_drake.joint_order import ARM_JOINTS, MEASURED_JOINTS, TORSO_JOINTS
 from canopies_drake.kinematics import RobotKinematics
+from canopies_drake.leaf_geometry import HEAD_VIEWPOINT, shaded_peduncles
 from canopies_drake.perception_config import CAMERAS, PerceptionConfig, make_camera_config
 from canopies_drake.robot_config import load_robot_config
 from canopies_drake.robot_model import home_positions, robot_index_map
@@ -776,3 +777,28 @@ def test_the_scripted_confidences_sit_in_the_rendered_detectors_bands():
         rig.request(request_id, camera)
         (d,), _ = rig.advance_to(0.1 * request_id)
         assert d.peduncle_found == (camera != "head"), camera
+
+
+@pytest.mark.parametrize(
+    ("hidden_from", "x", "offset"),
+    [("all", 0.4, 0.18), ("all", 0.4, 0.22), ("all", 0.2, -0.18), ("head", 0.2, 0.30)]
+    + [("head", 0.0, 0.26), ("head", 0.0, 0.22)],
+)
+def test_a_neighbours_leaf_hides_what_the_line_of_sight_model_says(hidden_from, x, offset):
+    """The row generator's model of a leaf's shadow (lines of sight from the head camera to
+    the stem, :func:`shaded_peduncles` without margin) against the rendered head camera."""
+    bunches = (
+        f"[{{name: a, peduncle_top: [{x}, 0.78, 1.62], mass: 0.3, occluded: true, "
+        f"hidden_from: {hidden_from}}}, {{name: b, peduncle_top: [{x + offset}, 0.78, 1.62]}}]"
+    )
+    scene = PosedScene(
+        load_scenario(
+            "random_row_harvest", ["vineyard.random_bunches.count=0", f"vineyard.bunches={bunches}"]
+        )
+    )
+    _, _, X_WC = scene.images("head")
+    a, b = scene.bunches["a"], scene.bunches["b"]
+    shaded = bool(shaded_peduncles([b], [a], X_WC.translation(), margin=0.0))
+    confidence = scene.detect("head")["b"].confidence
+    assert (confidence < 0.5) == shaded and (confidence >= 0.95) == (not shaded), confidence
+    np.testing.assert_allclose(X_WC.translation(), HEAD_VIEWPOINT, atol=0.02)  # moves with the aim
