@@ -167,14 +167,21 @@ def _header(
 
 
 def _wrist_line(w: WristRetry) -> str:
-    """The wrist camera's retries for bunches hidden from the head camera only."""
+    """The wrist camera's retries for bunches hidden from the head camera only, and for
+    unoccluded ones a neighbour's leaf hides from it."""
     if not w.runs:
         return "wrist retry: not counted (no harvest run with the wrist columns)"
-    return (
+    line = (
         f"wrist retry: {w.head_only} bunches hidden from the head camera only ({w.runs} runs), "
         f"{w.found_by_wrist} found by the wrist camera, {w.help_requests_head_only} help "
         "requests for them"
     )
+    if w.shaded_runs:
+        line += (
+            f"; {w.shaded} unoccluded bunches hidden from it by a neighbour's leaf "
+            f"({w.shaded_runs} runs), {w.help_requests_shaded} help requests for them"
+        )
+    return line
 
 
 def _totals(table: pa.Table) -> list[str]:

@@ -33,6 +33,10 @@ are null but in ``harvest`` runs, the motion columns but in ``harvest`` and ``la
 ``bunches_occluded``           of them, hidden behind a leaf
 ``bunches_head_only``          of those, hidden from the head camera only (``hidden_from:
                                head``): a wrist camera viewpoint can find the peduncle
+``bunches_shaded``             of the unoccluded ones, those a neighbour's leaf (one that hides
+                               it from the head only: the row generator keeps the others off
+                               neighbours) hides from the head camera, by lines of sight from
+                               ``vineyard.random_bunches.viewpoint``: the wrist camera finds them
 ``bunches_in_box``             harvested into the box (harvest runs)
 ``all_bunches_in_box``         verdict: every bunch in the box
 ``finished``                   verdict: the FSM reached ``done``
@@ -44,9 +48,10 @@ are null but in ``harvest`` runs, the motion columns but in ``harvest`` and ``la
 ``help_requests_occluded``     of them, for a bunch that is truly occluded
 ``help_requests_head_only``    of them, for a bunch hidden from the head camera only: the
                                wrist camera's viewpoints did not find its peduncle either
+``help_requests_shaded``       of them, for a shaded bunch: the wrist camera did not find it
 ``found_by_wrist``             bunches (distinct) whose grasp started from the wrist camera's
                                detection (an FSM ``pre_grasp`` transition with ``camera:
-                               wrist``); normally the head-only ones
+                               wrist``); normally the head-only and the shaded ones
 ``seconds_per_bunch``          simulated time over ``bunches_in_box`` [s] (null for none)
 ``min_cbf_margin_<task>``      smallest CBF value above its threshold over the run, per task
                                ``joint_limits`` [rad or m], ``self_collisions`` [m],
@@ -124,6 +129,7 @@ _RESULT_TYPES: list[tuple[str, pa.DataType]] = [
     ("bunches_present", pa.int64()),
     ("bunches_occluded", pa.int64()),
     ("bunches_head_only", pa.int64()),
+    ("bunches_shaded", pa.int64()),
     ("bunches_in_box", pa.int64()),
     ("all_bunches_in_box", pa.bool_()),
     ("finished", pa.bool_()),
@@ -133,6 +139,7 @@ _RESULT_TYPES: list[tuple[str, pa.DataType]] = [
     ("help_requests", pa.int64()),
     ("help_requests_occluded", pa.int64()),
     ("help_requests_head_only", pa.int64()),
+    ("help_requests_shaded", pa.int64()),
     ("found_by_wrist", pa.int64()),
     ("seconds_per_bunch", pa.float64()),
     *((f"min_cbf_margin_{t}", pa.float64()) for t in CBF_TASKS),

@@ -473,23 +473,34 @@ class WristRetry:
     """The wrist camera's retries over the ``runs`` that count them (harvest runs with the
     columns): bunches hidden from the head camera only, bunches whose grasp the wrist camera's
     detection started (any bunch; normally those), and help requests still made for head-only
-    bunches (the wrist's viewpoints did not find them)."""
+    bunches (the wrist's viewpoints did not find them); and over the ``shaded_runs`` that
+    count them, unoccluded bunches a neighbour's leaf hides from the head and help requests
+    for them."""
 
     runs: int
     head_only: int
     found_by_wrist: int
     help_requests_head_only: int
+    shaded_runs: int = 0
+    shaded: int = 0
+    help_requests_shaded: int = 0
 
 
 def wrist_retry(table: pa.Table) -> WristRetry:
-    """The :class:`WristRetry` of the table's runs (those with all three columns)."""
+    """The :class:`WristRetry` of the table's runs (those with the columns)."""
     head_only = floats(table, "bunches_head_only")
     found = floats(table, "found_by_wrist")
     helps = floats(table, "help_requests_head_only")
     counted = np.isfinite(head_only) & np.isfinite(found) & np.isfinite(helps)
+    shaded = floats(table, "bunches_shaded")
+    shaded_helps = floats(table, "help_requests_shaded")
+    both = counted & np.isfinite(shaded) & np.isfinite(shaded_helps)
     return WristRetry(
         runs=int(counted.sum()),
         head_only=int(head_only[counted].sum()),
         found_by_wrist=int(found[counted].sum()),
         help_requests_head_only=int(helps[counted].sum()),
+        shaded_runs=int(both.sum()),
+        shaded=int(shaded[both].sum()),
+        help_requests_shaded=int(shaded_helps[both].sum()),
     )

@@ -30,6 +30,7 @@ from canopies_drake.campaign.results import (
     empty_row,
 )
 from canopies_drake.config import CONFIGS_DIR
+from canopies_drake.leaf_geometry import shaded_peduncles
 
 TEST_ABORT_VARIABLE = "CANOPIES_DRAKE_TEST_ABORT_RUNS"
 
@@ -81,14 +82,19 @@ def _float(value) -> float | None:
     return None if value is None else float(value)
 
 
-def bunch_columns(layout, events: list[dict], harvest: bool) -> dict:
+def bunch_columns(layout, events: list[dict], harvest: bool, viewpoint) -> dict:
     """The bunch, help-request and wrist-retry columns of a run whose row has the bunches
     ``layout`` (:meth:`canopies_drake.station_config.VineyardConfig.layout`) and the FSM ``events``;
     the counts of events are null unless the run is a ``harvest``. A head-only bunch is an
-    occluded one with ``hidden_from == "head"``; a wrist find is a ``pre_grasp`` transition
-    whose detection came from ``camera: wrist``."""
+    occluded one with ``hidden_from == "head"``; a shaded one is an unoccluded bunch that a
+    neighbour's leaf hides from the head camera at ``viewpoint`` (W, m; lines of sight,
+    :func:`canopies_drake.leaf_geometry.shaded_peduncles` without margin); a wrist find is a
+    ``pre_grasp`` transition whose detection came from ``camera: wrist``."""
     occluded = {b.name for b in layout if b.occluded}
     head_only = {b.name for b in layout if b.occluded and b.hidden_from == "head"}
+    visible = [b for b in layout if not b.occluded]
+    hiders = [b for b in layout if b.occluded]
+    shaded = {name for name, _ in shaded_peduncles(visible, hiders, viewpoint, margin=0.0)}
     helps = [e for e in events if e["kind"] == "help_request"]
     wrist = {
         e.get("bunch")
@@ -99,6 +105,7 @@ def bunch_columns(layout, events: list[dict], harvest: bool) -> dict:
         "bunches_present": len(layout),
         "bunches_occluded": len(occluded),
         "bunches_head_only": len(head_only),
+        "bunches_shaded": len(shaded),
     }
     if harvest:
         columns.update(
@@ -106,6 +113,7 @@ def bunch_columns(layout, events: list[dict], harvest: bool) -> dict:
                 "help_requests": len(helps),
                 "help_requests_occluded": sum(e["bunch"] in occluded for e in helps),
                 "help_requests_head_only": sum(e["bunch"] in head_only for e in helps),
+                "help_requests_shaded": sum(e["bunch"] in shaded for e in helps),
                 "found_by_wrist": len(wrist),
             }
         )
@@ -141,7 +149,9 @@ def summary_row(job: Job, scenario, summary: dict, events: list[dict]) -> dict:
     margins = summary.get("min_cbf_margin_m") or {}
     faults = summary.get("fault_counts")
     ticks = summary.get("solver_status_counts")
-    row.update(bunch_columns(layout, events, scenario.experiment == "harvest"))
+    harvest = scenario.experiment == "harvest"
+    viewpoint = scenario.vineyard.random_bunches.viewpoint
+    row.update(bunch_columns(layout, events, harvest, viewpoint))
     row.update(motion_columns(summary))
     row.update(
         {

@@ -433,6 +433,21 @@ def test_wrist_retries_sum_over_the_runs_that_count_them():
     assert (w.runs, w.head_only, w.found_by_wrist, w.help_requests_head_only) == (20, 19, 13, 6)
 
 
+def test_the_wrist_line_adds_the_shaded_bunches_where_runs_count_them():
+    t = motion_table()
+    shaded = [1 if i % 4 == 0 else 0 for i in range(20)] + [None]  # runs 0, 4, ..., 16
+    helps = [1 if i == 8 else 0 for i in range(20)] + [None]
+    for name, values in (("bunches_shaded", shaded), ("help_requests_shaded", helps)):
+        t = t.set_column(t.column_names.index(name), name, pa.array(values, pa.int64()))
+    w = wrist_retry(t)
+    assert (w.shaded_runs, w.shaded, w.help_requests_shaded) == (20, 5, 1)
+    assert (
+        "wrist retry: 19 bunches hidden from the head camera only (20 runs), 13 found by the "
+        "wrist camera, 6 help requests for them; 5 unoccluded bunches hidden from it by a "
+        "neighbour's leaf (20 runs), 1 help requests for them" in format_report(t).splitlines()
+    )
+
+
 def test_the_report_prints_the_motion_and_the_wrist_retries():
     lines = format_report(motion_table()).splitlines()
     assert (

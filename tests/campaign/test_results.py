@@ -14,10 +14,12 @@ from canopies_drake.campaign.results import (
     table,
 )
 from canopies_drake.campaign.spec import Axis, CampaignSpec
-from canopies_drake.campaign.worker import Job, failed_row, summary_row
+from canopies_drake.campaign.worker import Job, bunch_columns, failed_row, summary_row
 from canopies_drake.hqp.controller import TickStatus
 from canopies_drake.hqp.faults import FAULT_KINDS
+from canopies_drake.leaf_geometry import HEAD_VIEWPOINT
 from canopies_drake.scenarios import load_scenario
+from canopies_drake.station_config import BunchConfig
 
 
 def _spec() -> CampaignSpec:
@@ -222,3 +224,24 @@ def test_a_run_whose_scenario_fails_to_load_is_a_failed_row_with_the_reason():
         "canopies-drake run home_pose --set vineyard.random_bunches.count=40 "
         "--set vineyard.random_bunches.min_spacing=0.5"
     )
+
+
+def test_a_bunch_behind_a_neighbours_head_level_leaf_counts_as_shaded():
+    """A bunch 0.25 m beyond one hidden from the head only lies in its leaf's shadow from the
+    head camera (the generator allows that: a wrist viewpoint finds it); one 0.25 m before
+    it does not."""
+    layout = [
+        BunchConfig("before", [-0.05, 0.78, 1.62]),
+        BunchConfig("hidden", [0.2, 0.78, 1.62], occluded=True, hidden_from="head"),
+        BunchConfig("beyond", [0.45, 0.78, 1.62]),
+    ]
+    events = [
+        {"kind": "help_request", "bunch": "beyond"},
+        {"kind": "help_request", "bunch": "hidden"},
+    ]
+    columns = bunch_columns(layout, events, True, HEAD_VIEWPOINT)
+    assert (columns["bunches_occluded"], columns["bunches_head_only"]) == (1, 1)
+    assert columns["bunches_shaded"] == 1
+    assert (columns["help_requests_shaded"], columns["help_requests_head_only"]) == (1, 1)
+    assert bunch_columns(layout, events, False, HEAD_VIEWPOINT)["bunches_shaded"] == 1
+    assert "help_requests_shaded" not in bunch_columns(layout, events, False, HEAD_VIEWPOINT)
