@@ -6,12 +6,15 @@ P of the bunch they belong to (:mod:`canopies_drake.station.vineyard` builds the
 * ``hidden_from: all``: a leaf just on the robot's side (−y) of the peduncle and two flaps
   from it back past the peduncle, so that no viewpoint the arm reaches sees the stem;
 * ``hidden_from: head``: one leaf 20 cm in front of the peduncle, from 10 cm below its top (the
-  berries' top) to 5 mm below it, in the head camera's low line of sight; a wrist camera looks
-  over or under it.
+  berries' top) to 5 mm below it, on the head camera's line of sight (moved along the row
+  toward the head, from where the viewpoint of :class:`~canopies_drake.station_config.
+  VineyardConfig` says the head is); a wrist camera looks over it or past its side.
+  Straight in front of the peduncle instead, it let the head camera see every peduncle more
+  than ~0.25 m along the row from the head, and hid the neighbour beyond it.
 
 A leaf 22 cm wide also hides a neighbour's peduncle from the head camera's slanted line of
-sight (:func:`shaded_peduncles`) when the neighbour hangs on the far side from the robot:
-within about 0.2 m of a leaf 7 cm in front (``all``), beyond 0.3 m of one 20 cm in front
+sight (:func:`shaded_peduncles`): within about 0.2 m on the far side from the robot for a leaf
+7 cm in front (``all``), within ~0.16 m either way for the one on the line of sight
 (``head``). A neighbour behind an ``all`` leaf is hidden from the wrist camera's nearby
 viewpoints as well, so the row generator draws a row again when the leaves an occluded bunch
 would have if hidden from all hide a neighbour
@@ -47,14 +50,22 @@ HEAD_VIEWPOINT = (-0.196, 0.075, 1.52)
 SIGHT_MARGIN = 0.01
 
 
-def leaf_boxes(bunch) -> list[tuple[str, np.ndarray, tuple]]:
+def leaf_boxes(bunch, viewpoint) -> list[tuple[str, np.ndarray, tuple]]:
     """(name suffix, centre (W, m), size (m)) of each leaf of ``bunch`` (a
-    :class:`~canopies_drake.station_config.BunchConfig`); none for an unoccluded bunch."""
+    :class:`~canopies_drake.station_config.BunchConfig`); none for an unoccluded bunch. The
+    leaf of a bunch hidden from the head only is moved along the row onto the line of sight
+    from ``viewpoint`` (W, m; the head camera) to the peduncle, so that it hides it from a
+    slanted line of sight too (0.2 m in front, straight across it misses a peduncle more than
+    ~0.25 m along the row from the head)."""
     top = np.asarray(bunch.peduncle_top, float)
     if not bunch.occluded:
         return []
     if bunch.hidden_from == "head":
-        return [("", top + HEAD_LEAF_OFFSET, HEAD_LEAF_SIZE)]
+        center = top + HEAD_LEAF_OFFSET
+        depth = top[1] - viewpoint[1]  # the viewpoint's distance to the peduncle, across
+        if depth > -HEAD_LEAF_OFFSET[1]:
+            center[0] += HEAD_LEAF_OFFSET[1] * (top[0] - viewpoint[0]) / depth
+        return [("", center, HEAD_LEAF_SIZE)]
     boxes = [("", top + OCCLUDING_LEAF_OFFSET, OCCLUDING_LEAF_SIZE)]
     for i, sign in enumerate((1.0, -1.0)):
         offset = np.multiply(OCCLUDING_FLAP_OFFSET, (sign, 1.0, 1.0))
@@ -98,7 +109,7 @@ def shaded_peduncles(
         for hider in hiders:
             if hider.name != bunch.name and any(
                 _segments_hit_box(p0, points, center, np.asarray(size) / 2 + margin)
-                for _, center, size in leaf_boxes(hider)
+                for _, center, size in leaf_boxes(hider, viewpoint)
             ):
                 shaded.append((bunch.name, hider.name))
     return shaded

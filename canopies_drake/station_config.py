@@ -145,17 +145,15 @@ class RandomBunches:
     canopy's leaves. The same seed gives the same row (the head-only draws come from a stream
     of their own, so a row's bunches do not depend on ``head_only_probability``).
 
-    A row is drawn again when, seen from ``viewpoint`` (W, m: the head camera's optical centre
-    with the robot parked at the origin, as the harvest scenarios park it), the leaves that
-    hide an occluded bunch from all would hide part of another bunch's peduncle
+    A row is drawn again when, seen from the vineyard's ``viewpoint``, the leaves that hide
+    an occluded bunch from all would hide part of another bunch's peduncle
     (:func:`canopies_drake.leaf_geometry.shaded_peduncles`, with its margin): they hide a
     neighbour up to ~0.2 m away on the far side from the robot, from the head camera and from
     the nearby wrist viewpoints. So a bunch's label says what hides it. Rows whose first draw
     is clear are those drawn before this rule; over the field campaign's first 2000 rows the
     rule lowers the share of occluded bunches from 30.1 % to 27.6 %, most in the middle of
-    a row. The leaf of a bunch hidden from the head only, 20 cm in front, may still hide a
-    neighbour beyond it from the head (a wrist viewpoint finds it). Move ``viewpoint`` with
-    the robot's base."""
+    a row. The leaf of a bunch hidden from the head only may still hide a neighbour closer
+    than ~0.16 m from the head (a wrist viewpoint finds it)."""
 
     count: int = 0
     seed: int = 0
@@ -165,7 +163,6 @@ class RandomBunches:
     occluded_probability: float = 0.0
     head_only_probability: float = 0.0
     min_spacing: float = 0.2
-    viewpoint: list[float] = field(default_factory=lambda: list(HEAD_VIEWPOINT))
 
     def validate(self) -> None:
         require_integer("count", self.count, 0, MAX_BUNCHES, "bunches")
@@ -180,15 +177,19 @@ class RandomBunches:
         for key in ("occluded_probability", "head_only_probability"):
             require(key, getattr(self, key), 0 <= getattr(self, key) <= 1, "0..1")
         require_in("min_spacing", self.min_spacing, 0.0, MAX_DISTANCE, "m")
-        far = (-MAX_DISTANCE, MAX_DISTANCE, "m")
-        require_vector("viewpoint", self.viewpoint, 3, *far, form="[x, y, z]")
 
 
 @dataclass
 class VineyardConfig:
     """A pergola row along W's x axis: posts at ``post_y``, the fruiting cane at
     (``cane_y``, ``cane_height``), a leaf canopy above it, and the bunches: the listed
-    ``bunches`` and the seeded ``random_bunches`` (:meth:`layout` gives them all)."""
+    ``bunches`` and the seeded ``random_bunches`` (:meth:`layout` gives them all).
+
+    ``viewpoint`` (W, m) is where the head camera looks from: its optical centre with the
+    robot parked at the origin, as the harvest scenarios park it (move it with the base). A
+    leaf that hides a peduncle from the head only hangs on the line of sight from there
+    (:func:`canopies_drake.leaf_geometry.leaf_boxes`), and the row generator keeps leaves
+    off neighbours as seen from there."""
 
     post_xs: list[float] = field(default_factory=lambda: [-1.5, 1.5])
     post_y: float = 1.1
@@ -197,12 +198,13 @@ class VineyardConfig:
     cane_height: float = 1.8
     bunches: list[BunchConfig] = field(default_factory=list)
     random_bunches: RandomBunches = field(default_factory=RandomBunches)
+    viewpoint: list[float] = field(default_factory=lambda: list(HEAD_VIEWPOINT))
 
     def layout(self) -> list[BunchConfig]:
         """Every bunch of the row: the listed ones, then ``random_bunches`` (named
         ``random_0``, ``random_1``, ...), drawn from its seed, so the same config gives the
         same row. Raises ValueError when they cannot be spaced as asked, with no leaf hiding
-        another bunch's peduncle from ``random_bunches.viewpoint``."""
+        another bunch's peduncle from ``viewpoint``."""
         spec = self.random_bunches
         bunches = list(self.bunches)
         if spec.count == 0:
@@ -224,7 +226,7 @@ class VineyardConfig:
         raise ValueError(
             f"random_bunches: cannot place {spec.count} bunches {spec.min_spacing} m apart in "
             f"x_range {spec.x_range} beside the listed ones with no leaf hiding another "
-            f"bunch's peduncle from viewpoint {spec.viewpoint}; widen x_range, lower "
+            f"bunch's peduncle from viewpoint {self.viewpoint}; widen x_range, lower "
             "min_spacing, count or occluded_probability"
         )
 
@@ -236,7 +238,7 @@ class VineyardConfig:
         every = listed + row
         hiders = [dataclasses.replace(b, hidden_from="all") for b in every if b.occluded]
         random = {b.name for b in row}
-        pairs = shaded_peduncles(every, hiders, self.random_bunches.viewpoint)
+        pairs = shaded_peduncles(every, hiders, self.viewpoint)
         return any(name in random or hider in random for name, hider in pairs)
 
     def _random_row(self, rng, xs, head_only) -> list[BunchConfig]:
@@ -268,6 +270,7 @@ class VineyardConfig:
             raise ValueError(f"post_xs: expected posts at two x or more, got {self.post_xs}")
         for key in ("post_y", "cane_y"):
             require_in(key, getattr(self, key), *far)
+        require_vector("viewpoint", self.viewpoint, 3, *far, form="[x, y, z]")
         require_in("post_height", self.post_height, 0.0, 10.0, "m", open_low=True)
         top = f"a height in (0, post_height = {self.post_height}] m"
         require("cane_height", self.cane_height, 0 < self.cane_height <= self.post_height, top)

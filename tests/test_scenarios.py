@@ -315,7 +315,7 @@ def _shaded(row, vineyard) -> bool:
         for i, (x, z, occluded) in enumerate(row)
     ]
     hiders = [b for b in bunches if b.occluded]
-    return bool(shaded_peduncles(bunches, hiders, vineyard.random_bunches.viewpoint))
+    return bool(shaded_peduncles(bunches, hiders, vineyard.viewpoint))
 
 
 def test_random_rows_are_those_drawn_before_unless_a_leaf_hid_a_neighbour():

@@ -36,7 +36,7 @@ are null but in ``harvest`` runs, the motion columns but in ``harvest`` and ``la
 ``bunches_shaded``             of the unoccluded ones, those a neighbour's leaf (one that hides
                                it from the head only: the row generator keeps the others off
                                neighbours) hides from the head camera, by lines of sight from
-                               ``vineyard.random_bunches.viewpoint``: the wrist camera finds them
+                               ``vineyard.viewpoint``: the wrist camera finds them
 ``bunches_in_box``             harvested into the box (harvest runs)
 ``all_bunches_in_box``         verdict: every bunch in the box
 ``finished``                   verdict: the FSM reached ``done``

@@ -150,7 +150,7 @@ def summary_row(job: Job, scenario, summary: dict, events: list[dict]) -> dict:
     faults = summary.get("fault_counts")
     ticks = summary.get("solver_status_counts")
     harvest = scenario.experiment == "harvest"
-    viewpoint = scenario.vineyard.random_bunches.viewpoint
+    viewpoint = scenario.vineyard.viewpoint
     row.update(bunch_columns(layout, events, harvest, viewpoint))
     row.update(motion_columns(summary))
     row.update(

@@ -150,7 +150,7 @@ def trellis_sdf(config: VineyardConfig) -> str:
                     False,
                 )
             )
-        for suffix, center, size in leaf_boxes(b):
+        for suffix, center, size in leaf_boxes(b, config.viewpoint):
             links.append(_box_link(f"leaf_{b.name}{suffix}", size, center, _GREEN, False))
     joints = "".join(
         f'<joint name="{link.split(chr(34))[1]}_weld" type="fixed"><parent>world</parent>'

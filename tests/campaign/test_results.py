@@ -227,13 +227,13 @@ def test_a_run_whose_scenario_fails_to_load_is_a_failed_row_with_the_reason():
 
 
 def test_a_bunch_behind_a_neighbours_head_level_leaf_counts_as_shaded():
-    """A bunch 0.25 m beyond one hidden from the head only lies in its leaf's shadow from the
+    """A bunch 0.14 m beyond one hidden from the head only lies in its leaf's shadow from the
     head camera (the generator allows that: a wrist viewpoint finds it); one 0.25 m before
     it does not."""
     layout = [
         BunchConfig("before", [-0.05, 0.78, 1.62]),
         BunchConfig("hidden", [0.2, 0.78, 1.62], occluded=True, hidden_from="head"),
-        BunchConfig("beyond", [0.45, 0.78, 1.62]),
+        BunchConfig("beyond", [0.34, 0.78, 1.62]),
     ]
     events = [
         {"kind": "help_request", "bunch": "beyond"},

@@ -151,7 +151,7 @@ def _field_row(run: int) -> VineyardConfig:
 def _shaded(row: VineyardConfig) -> list:
     bunches = row.layout()
     hiders = [dataclasses.replace(b, hidden_from="all") for b in bunches if b.occluded]
-    return shaded_peduncles(bunches, hiders, row.random_bunches.viewpoint)
+    return shaded_peduncles(bunches, hiders, row.viewpoint)
 
 
 @pytest.mark.parametrize("run", [91, 139, 181])
@@ -182,7 +182,5 @@ def test_a_row_that_cannot_keep_its_leaves_off_its_neighbours_is_refused():
                 "vineyard.random_bunches.x_range=[0.3, 0.7]",
             ],
         )
-    with pytest.raises(
-        ConfigError, match=r"random_bunches.viewpoint\[1\]: expected a number in .* m, got nan"
-    ):
-        load_scenario("random_row_harvest", ["vineyard.random_bunches.viewpoint=[0, .nan, 1]"])
+    with pytest.raises(ConfigError, match=r"viewpoint\[1\]: expected a number in .* m, got nan"):
+        load_scenario("random_row_harvest", ["vineyard.viewpoint=[0, .nan, 1]"])

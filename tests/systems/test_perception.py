@@ -802,3 +802,19 @@ def test_a_neighbours_leaf_hides_what_the_line_of_sight_model_says(hidden_from, 
     confidence = scene.detect("head")["b"].confidence
     assert (confidence < 0.5) == shaded and (confidence >= 0.95) == (not shaded), confidence
     np.testing.assert_allclose(X_WC.translation(), HEAD_VIEWPOINT, atol=0.02)  # moves with the aim
+
+
+@pytest.mark.parametrize("x", [-0.3, 0.4, 0.7])
+def test_a_leaf_hides_a_peduncle_from_the_head_only_anywhere_along_the_row(x):
+    """The head-only leaf hangs on the head camera's line of sight, so it hides the peduncle
+    from a slanted one too (straight in front of it, the head saw it from x = 0.3 m on), and
+    a wrist viewpoint still finds it."""
+    bunch = f"[{{name: a, peduncle_top: [{x}, 0.78, 1.6], occluded: true, hidden_from: head}}]"
+    scene = PosedScene(
+        load_scenario(
+            "random_row_harvest", ["vineyard.random_bunches.count=0", f"vineyard.bunches={bunch}"]
+        )
+    )
+    assert scene.detect("head")["a"].confidence < 0.5
+    confidences = {k: (d.confidence if d else 0.0) for k, d in scene.wrist_views("a")}
+    assert max(confidences.values()) >= 0.95, confidences
