@@ -34,7 +34,10 @@ guided phase that lasts ``guided_timeout`` (whether or not the operator ever tou
 asks for help again, up to ``help_attempts`` requests for the bunch, and then skips it the same
 way (``guided_timeout``); once ``detect_attempts`` head detections in a row (a detector misses
 a bunch now and then; events ``look_again``) have found no bunch left to try, the machine ends
-in ``done``.
+in ``done``. A wrist detection that does not report the bunch at all is made again from the
+same viewpoint, up to ``detect_attempts`` looks (``look_again`` with its ``view``). The gripper
+is closed while the wrist camera looks (open fingers reach into its view of the peduncle) and
+opens again for the approach to the grasp or for the operator's guidance.
 
 Grasp geometry: the tool approaches the peduncle horizontally, along the horizontal direction
 from the torso axis to the bunch, fingers opening along the row (TCP x horizontal), so they
@@ -180,6 +183,7 @@ class _State(SharedWhenCopied):
     gaze_yaw: float | None = None  # base + torso yaw at the first update [rad] (Gaze)
     head_hold: tuple | None = None  # the head command outside DETECT_HEAD (Gaze); None: gaze
     empty_looks: int = 0  # head detections in a row that found no bunch left
+    view_looks: int = 0  # wrist detections from the current viewpoint that missed the bunch
     #: The reachable wrist viewpoints of the current bunch not yet tried: (index in
     #: config.views, TCP pose (p, quat)); the first is the one being tried.
     views: tuple = ()
@@ -441,7 +445,7 @@ class HarvestFSM(LeafSystem):
             guided_from=None,
         )
         s = self._enter(s, t, Phase.ASK_HUMAN, "help_request", detail={"reason": reason})
-        s = self._set_mode(s, True)
+        s = self._set_mode(self._set_tool(s, grip=0.0), True)
         return self._enter(s, t, Phase.GUIDED)
 
     def _home_W(self, context, side):
@@ -564,6 +568,11 @@ class HarvestFSM(LeafSystem):
         if found:
             return self._start_grasp(context, s, t, found[0], "wrist", view=s.views[0][0])
         seen = [d.confidence for d in answer if d.bunch == s.bunch]
+        looks = s.view_looks + 1
+        if not seen and looks < c.detect_attempts:  # the detector missed the bunch: again
+            s = dataclasses.replace(self._request_perception(s), view_looks=looks)
+            detail = {"look": looks, "view": s.views[0][0]}
+            return self._enter(s, t, Phase.DETECT_WRIST, "look_again", detail=detail)
         return self._next_view(s, t, detail={"confidence": float(max(seen, default=0.0))})
 
     def _step_ask_human(self, context, s: _State, t: float, elapsed: float) -> _State:
@@ -693,13 +702,15 @@ class HarvestFSM(LeafSystem):
             return self._ask_help(s, t, f"peduncle not found by the head camera, {tried}")
         k, pose = views[0]
         azimuth, elevation = self._config.views[k]
+        # Open fingers reach into the wrist camera's view of the peduncle: closed while looking.
+        s = dataclasses.replace(self._set_tool(s, grip=1.0), view_looks=0)
         s = self._move(s, s.side, [pose])
         detail = {**detail, "view": k, "view_deg": [float(azimuth), float(elevation)]}
         return self._enter(s, t, Phase.MOVE_TO_VIEW, detail=detail)
 
     def _start_grasp(self, context, s, t, detection, camera, view=None) -> _State:
         pre, grasp = self._grasp_poses(context, detection.p_W_peduncle)
-        s = dataclasses.replace(s, grasp=grasp, views=())
+        s = dataclasses.replace(self._set_tool(s, grip=0.0), grasp=grasp, views=())
         s = self._move(s, s.side, [pre])
         detail = {
             "camera": camera,

@@ -360,6 +360,54 @@ def test_wrist_viewpoints_are_tried_in_order_and_the_first_that_finds_the_pedunc
     assert ("release", "home") in rig.kinds()
 
 
+class MissesFirst(SeenFrom):
+    """:class:`SeenFrom`, but the wrist detector misses the bunch (reports nothing) the first
+    ``misses`` times it looks from a viewpoint that would find it."""
+
+    def __init__(self, *args, misses=1, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.misses = misses
+
+    def _detect(self, context, request):
+        detections = super()._detect(context, request)
+        if request.camera != "head" and detections[0].peduncle_found and self.misses > 0:
+            self.misses -= 1
+            return []
+        return detections
+
+
+def test_a_wrist_detection_that_misses_the_bunch_looks_again_from_the_same_viewpoint():
+    """A detector misses a bunch now and then (``perception_model.miss_probability``): one
+    miss at the only viewpoint that sees the peduncle must not send the robot on (field run
+    21 asked for help so). Two looks more at most (``detect_attempts`` 3 in all)."""
+    config = HarvestConfig(views=VIEWS)
+    holder = {}
+    tcp = [view_tcp(2, config)]
+    for misses, found in ((2, True), (3, False)):
+        perception = MissesFirst(
+            lambda: holder["rig"].tcp["left"].translation(), 0.3, tcp, misses=misses
+        )
+        rig = holder["rig"] = Rig(None, config, perception=perception)
+        assert rig.run(20.0, until=Phase.PRE_GRASP) == found
+        again = [dict(e.detail) for e in rig.out("events") if e.kind == "look_again"]
+        assert again == [{"look": 1, "view": 2}, {"look": 2, "view": 2}]
+        if not found:  # three misses: the next viewpoint
+            assert view_goals(rig)[:4] == [0, 1, 2, 3]
+
+
+def test_the_gripper_is_closed_while_the_wrist_camera_looks_and_open_to_grasp_or_be_guided():
+    """Open fingers reach into the wrist camera's view of the peduncle (0.49 where closed
+    ones gave 1.0 in field run 21)."""
+    rig = rig_seeing_from(views_found=[1])
+    assert rig.run(10.0, until=Phase.DETECT_WRIST)
+    assert list(rig.out("tool_command_left")) == [1.0, 0.0]
+    assert rig.run(10.0, until=Phase.PRE_GRASP)
+    assert list(rig.out("tool_command_left")) == [0.0, 0.0]
+    helped = rig_seeing_from(views_found=[])
+    assert helped.run(20.0, until=Phase.GUIDED)
+    assert list(helped.out("tool_command_left")) == [0.0, 0.0]
+
+
 def test_each_viewpoint_aims_the_wrist_camera_at_the_peduncle_from_view_distance():
     config = HarvestConfig(views=VIEWS)
     for azimuth, elevation in VIEWS:
