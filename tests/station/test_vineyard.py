@@ -10,11 +10,11 @@ from pydrake.multibody.plant import MultibodyPlant
 from canopies_drake.bunch_geometry import P_PG, bunch_mass_properties
 from canopies_drake.campaign.spec import load_campaign, run_overrides, run_parameters
 from canopies_drake.config import ConfigError
-from canopies_drake.leaf_geometry import OCCLUDING_LEAF_SIZE, shaded_peduncles
+from canopies_drake.leaf_geometry import OCCLUDING_LEAF_SIZE, leaf_boxes, shaded_peduncles
 from canopies_drake.robot_model import make_parser
 from canopies_drake.scenarios import load_scenario
 from canopies_drake.station.vineyard import add_vineyard
-from canopies_drake.station_config import VineyardConfig
+from canopies_drake.station_config import BunchConfig, VineyardConfig
 
 
 @pytest.fixture(scope="module")
@@ -184,3 +184,20 @@ def test_a_row_that_cannot_keep_its_leaves_off_its_neighbours_is_refused():
         )
     with pytest.raises(ConfigError, match=r"viewpoint\[1\]: expected a number in .* m, got nan"):
         load_scenario("random_row_harvest", ["vineyard.viewpoint=[0, .nan, 1]"])
+
+
+def test_a_head_only_leaf_hangs_on_the_line_of_sight_from_the_viewpoint():
+    viewpoint = np.array([-0.2, 0.1, 1.5])
+    for x in (-0.4, 0.0, 0.6):
+        top = np.array([x, 0.8, 1.62])
+        head = BunchConfig("a", list(top), occluded=True, hidden_from="head")
+        ((_, center, size),) = leaf_boxes(head, viewpoint)
+        t = (center[1] - viewpoint[1]) / (top[1] - viewpoint[1])
+        assert center[1] == pytest.approx(top[1] - 0.20)
+        assert center[0] == pytest.approx(viewpoint[0] + t * (top[0] - viewpoint[0]))
+        assert center[2] == pytest.approx(top[2] - 0.0525) and size == (0.22, 0.01, 0.095)
+        hidden = dataclasses.replace(head, hidden_from="all")
+        boxes = leaf_boxes(hidden, viewpoint)
+        assert [s for s, _, _ in boxes] == ["", "_flap_0", "_flap_1"]
+        np.testing.assert_allclose(boxes[0][1], top + (0.0, -0.07, -0.06))  # not moved
+    assert leaf_boxes(BunchConfig("b", [0.0, 0.8, 1.6]), viewpoint) == []
