@@ -56,6 +56,7 @@ ALLOWED = {
     "vineyard.cane_y": ({"negative"}, "y of the cane in W"),
     "vineyard.bunches[*].peduncle_top[*]": ({"negative"}, "x and y of a peduncle in W"),
     "vineyard.random_bunches.x_range[*]": ({"negative"}, "x along the row"),
+    "vineyard.viewpoint[*]": ({"negative"}, "the head camera's optical centre in W"),
     "harvest.views[*][*]": ({"negative"}, "azimuth and elevation of a view, within ±90°"),
     "harvest.wrist_camera_T[*]": ({"negative"}, "the camera's offset in the TCP frame"),
     "harvest.box_*_B[*]": ({"negative"}, "a point in the base frame"),
