@@ -103,13 +103,16 @@ def shaded_peduncles(
     ``viewpoint`` (W, m): they cross a line of sight to a point along the stem's axis or
     sides."""
     p0 = np.asarray(viewpoint, float)
+    boxes = [
+        (hider.name, [(c, np.asarray(s) / 2 + margin) for _, c, s in leaf_boxes(hider, p0)])
+        for hider in hiders
+    ]
     shaded = []
     for bunch in bunches:
         points = _peduncle_points(bunch)
-        for hider in hiders:
-            if hider.name != bunch.name and any(
-                _segments_hit_box(p0, points, center, np.asarray(size) / 2 + margin)
-                for _, center, size in leaf_boxes(hider, viewpoint)
+        for name, leaves in boxes:
+            if name != bunch.name and any(
+                _segments_hit_box(p0, points, center, half) for center, half in leaves
             ):
-                shaded.append((bunch.name, hider.name))
+                shaded.append((bunch.name, name))
     return shaded
